@@ -6,7 +6,7 @@ import argparse
 import sys
 from typing import List, Optional
 
-from . import gains, graph_tools, launch, param, reproduce, sim
+from . import analyze, campaign, gains, graph_tools, launch, param, replay, reproduce, sim
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -25,6 +25,9 @@ def build_parser() -> argparse.ArgumentParser:
     gains.register(sub)
     param.register(sub)
     reproduce.register(sub)
+    analyze.register(sub)  # auv analyze, auv bag info|reindex
+    campaign.register(sub)  # auv campaign, auv rerun
+    replay.register(sub)  # auv replay
     register_bench(sub)
     return parser
 
