@@ -338,13 +338,16 @@ def _present(*columns: Sequence[float]) -> bool:
 
 def _run(custom: Mapping[str, str], col: _Collector) -> Dict[str, str]:
     run = {k: str(custom[k]) for k in RUN_KEYS if k in custom}
-    if col.diagnostics:  # graph bags: the laws in use come from the first diagnostics
-        for status in col.diagnostics[0].status:
-            values = {kv.key: kv.value for kv in status.values}
-            if status.name == 'controller' and 'law' in values:
-                run.setdefault('controller', values['law'])
-            elif status.name == 'observer' and status.message:
-                run.setdefault('observer', status.message)
+    # graph bags: the laws in use at the start, from the first diagnostics naming them
+    for status in (st for msg in col.diagnostics for st in msg.status):
+        if 'controller' in run and 'observer' in run:
+            break
+        values = {kv.key: kv.value for kv in status.values}
+        name = status.name.rsplit(': ', 1)[-1]  # 'controller' or 'controller: controller'
+        if name == 'controller' and 'law' in values:
+            run.setdefault('controller', values['law'])
+        elif name == 'observer' and status.message:
+            run.setdefault('observer', status.message)
     return run
 
 

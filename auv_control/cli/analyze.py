@@ -315,10 +315,11 @@ def info_lines(info: Dict[str, Any]) -> List[str]:
                    'metadata.yaml agrees)')
     else:
         out.append('state: INCOMPLETE or inconsistent: ' + '; '.join(info['problems']))
-        out.append(f'       auv bag reindex {info["path"]} rebuilds the summaries and '
-                   'metadata.yaml')
+        bag = Path(info['path'])
+        out.append(f'       auv bag reindex {bag if bag.is_dir() else bag.parent} rebuilds '
+                   'the summaries and metadata.yaml')
     for f in info['files']:
-        out.append(f'file: {f["name"]}  {f["bytes"] / 1024:.1f} KiB, {f["chunks"]} chunks'
+        out.append(f'file: {f["name"]}  {f["bytes"] / 1024:.1f} KiB, chunks: {f["chunks"]}'
                    f' ({f["compression"] or "uncompressed"}), library {f["library"] or "?"},'
                    f' profile {f["profile"] or "?"}')
     start, end = info['start_ns'], info['end_ns']
