@@ -22,18 +22,48 @@ A model implements :class:`SdeModel`: the drift :math:`f`, the diffusion columns
 
 Per-step code works on tuples of floats (no small numpy arrays); Wiener increments come
 from the caller's seeded ``numpy.random.Generator``, drawn in blocks per period.
+
+The same steppers also integrate many runs at once (:mod:`auv_control.batch`): a state
+component may be a numpy array holding one value per run, the increments then being
+arrays too. Model code that must branch or clip does it through a math namespace,
+:data:`SCALAR_MATH` (builtins and :mod:`math`, for floats: the per-step path) or
+:data:`ARRAY_MATH` (numpy), so one implementation serves both.
 """
 
 from __future__ import annotations
 
 import math
-from typing import Callable, List, Optional, Protocol, Sequence, Tuple
+from types import SimpleNamespace
+from typing import Any, Callable, List, Optional, Protocol, Sequence, Tuple
 
 import numpy as np
+
+try:  # the clip ufunc that np.clip wraps (its wrapper costs microseconds per call)
+    from numpy._core.umath import clip as _clip_array
+except ImportError:  # pragma: no cover - older or newer numpy layouts
+    _clip_array = np.clip
 
 SCHEMES = ('euler_maruyama', 'milstein', 'rk4')
 
 Vec = Tuple[float, ...]
+
+
+def _clip_float(x: float, lo: float, hi: float) -> float:
+    return lo if x < lo else (hi if x > hi else x)
+
+
+def _where_float(cond: bool, a: float, b: float) -> float:
+    return a if cond else b
+
+
+#: The math of array-capable model and law code on floats: ``clip(x, lo, hi)`` (NaN passes
+#: through, as with numpy), ``where(cond, a, b)``, ``maximum(a, b)``, ``sin``, ``cos``,
+#: ``atan2``. Conditions combine with ``&`` and ``|``, which Python bools support too.
+SCALAR_MATH: Any = SimpleNamespace(clip=_clip_float, where=_where_float, maximum=max,
+                                   sin=math.sin, cos=math.cos, atan2=math.atan2)
+#: The same primitives on numpy arrays (one element per run, see :mod:`auv_control.batch`).
+ARRAY_MATH: Any = SimpleNamespace(clip=_clip_array, where=np.where, maximum=np.maximum,
+                                  sin=np.sin, cos=np.cos, atan2=np.arctan2)
 
 
 class SdeModel(Protocol):
@@ -91,9 +121,7 @@ def advance(model: SdeModel, x: Vec, t: float, duration_s: float, u: Vec,
         The state at ``t + duration_s``.
 
     """
-    stepper = _STEPPERS.get(scheme)
-    if stepper is None:
-        raise ValueError(f'unknown scheme {scheme!r}; choose one of {", ".join(SCHEMES)}')
+    stepper = stepper_of(scheme)
     if duration_s <= 0.0:
         return x
     n = step_count(duration_s, max_step_s)
@@ -103,6 +131,49 @@ def advance(model: SdeModel, x: Vec, t: float, duration_s: float, u: Vec,
     if m:
         fine = rng.standard_normal((n, path_substeps, m)) * math.sqrt(h / path_substeps)
         dw = fine.sum(axis=1).tolist()
+    return integrate(stepper, model, x, t, h, n, u, dw)
+
+
+def stepper_of(scheme: str) -> Callable[..., Any]:
+    """Return the one-step function of ``scheme`` (ValueError listing the schemes)."""
+    stepper = _STEPPERS.get(scheme)
+    if stepper is None:
+        raise ValueError(f'unknown scheme {scheme!r}; choose one of {", ".join(SCHEMES)}')
+    return stepper
+
+
+def integrate(stepper: Callable[..., Any], model: SdeModel, x: Any, t: float, h: float,
+              n: int, u: Any, dw: Any) -> Any:
+    """
+    Take ``n`` steps of ``h`` from ``t`` with ``stepper`` and the increments ``dw``.
+
+    The loop of :func:`advance` once the increments are drawn; the batch runs
+    (:mod:`auv_control.batch`) call it with arrays of runs as state components.
+
+    Parameters
+    ----------
+    stepper : callable
+        From :func:`stepper_of`.
+    model : SdeModel
+        The plant.
+    x : tuple
+        State at ``t`` (floats, or one array of runs per component).
+    t, h : float
+        Start time and step (s).
+    n : int
+        Number of steps.
+    u : tuple
+        Command held over the steps (floats or arrays).
+    dw : sequence or None
+        ``dw[i]`` holds step i's ``noise_dim`` increments (floats or arrays); None: no
+        noise.
+
+    Returns
+    -------
+    tuple
+        The state at ``t + n h``.
+
+    """
     for i in range(n):
         x = stepper(model, x, t + i * h, h, u, dw[i] if dw is not None else None)
     return x
@@ -112,7 +183,8 @@ def _noise(model: SdeModel, x: Vec, t: float, dw: Sequence[float]) -> List[float
     out = [0.0] * len(x)
     for g, w in zip(model.diffusion(t, x), dw):
         for k, gk in enumerate(g):
-            out[k] += gk * w
+            if gk.__class__ is not float or gk:  # a float 0 adds nothing (an array: 0 dW)
+                out[k] += gk * w
     return out
 
 

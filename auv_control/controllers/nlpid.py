@@ -43,20 +43,28 @@ Decisions (see ``docs/controllers.md``):
   decision sees the command of step k. Conditional integration: not integrated while the
   command is saturated in the direction the error would push it further; and
   :math:`|I| \le I_{max}` (``nlpid.<axis>.integral_limit``).
+
+One implementation for one run and for many: :meth:`NlpidController.step` and the
+functions below do their clipping, branching and trigonometry through a math namespace
+(:data:`~auv_sim.sde.SCALAR_MATH` by default, floats; with
+:data:`~auv_sim.sde.ARRAY_MATH` and arrays of runs in the estimate and the state, the
+same code computes every run's command at once, see :mod:`auv_control.batch`).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-import math
-from typing import Dict, Mapping, Optional, Tuple, Union
+from typing import Any, Dict, Mapping, Optional, Tuple, Union
 
 from auv_msgs_py.samples import BodyWrench, ObserverGain, ReferenceSample, VehicleState
+from auv_sim.sde import SCALAR_MATH
 
 
-def saturated_term(h: float, b: float, d: float, mu: float) -> float:
+def saturated_term(h: float, b: float, d: float, mu: float, xp: Any = SCALAR_MATH) -> float:
     r"""
     Return :math:`u(h; b, d, \mu)` of eq. (23)/(25)-(27) (see module docstring).
+
+    Computed as :math:`b \max(|h|, d)^{\mu - 1} h`, the two cases in one expression.
 
     Parameters
     ----------
@@ -68,17 +76,16 @@ def saturated_term(h: float, b: float, d: float, mu: float) -> float:
         Half-width of the linear region :math:`d > 0` (axis units).
     mu : float
         Exponent :math:`\mu \in [0, 1]`.
+    xp : namespace
+        Math namespace (:data:`~auv_sim.sde.ARRAY_MATH` when ``h`` is an array).
 
     """
-    a = abs(h)
-    if a > d:
-        return b * a ** (mu - 1.0) * h
-    return b * d ** (mu - 1.0) * h
+    return b * xp.maximum(abs(h), d) ** (mu - 1.0) * h
 
 
-def wrap_angle(angle_rad: float) -> float:
+def wrap_angle(angle_rad: float, xp: Any = SCALAR_MATH) -> float:
     """Return ``angle_rad`` wrapped to [-pi, pi] (atan2 of its sine and cosine)."""
-    return math.atan2(math.sin(angle_rad), math.cos(angle_rad))
+    return xp.atan2(xp.sin(angle_rad), xp.cos(angle_rad))
 
 
 @dataclass(frozen=True)
@@ -95,11 +102,12 @@ class AxisGains:
     d_d: float
     mu_d: float
 
-    def feedback(self, e: float, e_int: float, e_dot: float) -> Tuple[float, float, float]:
+    def feedback(self, e: float, e_int: float, e_dot: float, xp: Any = SCALAR_MATH
+                 ) -> Tuple[float, float, float]:
         """Return the P, I and D terms of eq. (24) (N or N m)."""
-        return (saturated_term(e, self.b_p, self.d_p, self.mu_p),
-                saturated_term(e_int, self.b_i, self.d_i, self.mu_i),
-                saturated_term(e_dot, self.b_d, self.d_d, self.mu_d))
+        return (saturated_term(e, self.b_p, self.d_p, self.mu_p, xp),
+                saturated_term(e_int, self.b_i, self.d_i, self.mu_i, xp),
+                saturated_term(e_dot, self.b_d, self.d_d, self.mu_d, xp))
 
     def linear_gains(self) -> Tuple[float, float, float]:
         r"""Return the gains inside the linear regions: :math:`b d^{\mu - 1}` for P, I, D."""
@@ -121,7 +129,8 @@ class LinearGains:
     k_i: float = 0.0
     k_d: float = 0.0
 
-    def feedback(self, e: float, e_int: float, e_dot: float) -> Tuple[float, float, float]:
+    def feedback(self, e: float, e_int: float, e_dot: float, xp: Any = SCALAR_MATH
+                 ) -> Tuple[float, float, float]:
         """Return the P, I and D terms (N or N m)."""
         return self.k_p * e, self.k_i * e_int, self.k_d * e_dot
 
@@ -195,17 +204,12 @@ def alpha_bound(model: NominalModel) -> float:
                model.yaw_damping_lin_nmsprad / model.yaw_inertia_kgm2)
 
 
-def _clip(x: float, lim: float) -> float:
-    return lim if x > lim else (-lim if x < -lim else x)
-
-
 def _integrate(integral: float, e: float, dt: float, cmd_unsat: float, lim_cmd: float,
-               lim_int: float) -> float:
+               lim_int: float, xp: Any) -> float:
     # Conditional integration: stop integrating while the command is saturated and the
     # error would drive it further into saturation (the command falls as e grows).
-    if (cmd_unsat >= lim_cmd and e < 0.0) or (cmd_unsat <= -lim_cmd and e > 0.0):
-        return integral
-    return _clip(integral + e * dt, lim_int)
+    held = ((cmd_unsat >= lim_cmd) & (e < 0.0)) | ((cmd_unsat <= -lim_cmd) & (e > 0.0))
+    return xp.where(held, integral, xp.clip(integral + e * dt, -lim_int, lim_int))
 
 
 class NlpidController:
@@ -213,6 +217,8 @@ class NlpidController:
     NLPID law of paper 002 for depth and yaw (see module docstring).
 
     The integrals live in :attr:`state`; :meth:`step` is the only method that changes it.
+    With :attr:`xp` set to :data:`~auv_sim.sde.ARRAY_MATH` and arrays of runs in the
+    state and the estimate, :meth:`step` computes every run's command at once.
     """
 
     name = 'nlpid'
@@ -220,6 +226,8 @@ class NlpidController:
     def __init__(self, config: NlpidConfig | None = None) -> None:
         self.config = config or NlpidConfig()
         self.state = NlpidState()
+        #: math namespace of :meth:`step` (SCALAR_MATH: floats; ARRAY_MATH: runs)
+        self.xp: Any = SCALAR_MATH
 
     def reset(self) -> None:
         """Zero the integrals."""
@@ -242,11 +250,11 @@ class NlpidController:
             The observer's gain (unused by this family; part of the law interface).
 
         """
-        c, m, st = self.config, self.config.model, self.state
+        c, m, st, xp = self.config, self.config.model, self.state, self.xp
         # depth axis
         e_z = est.depth_m - ref.depth_m
         e_z_dot = est.heave_mps - ref.depth_rate_mps
-        p_z, i_z, d_z = c.depth.feedback(e_z, st.integral_depth_ms, e_z_dot)
+        p_z, i_z, d_z = c.depth.feedback(e_z, st.integral_depth_ms, e_z_dot, xp)
         ff_z = m.net_buoyancy_n if c.gravity_compensation else 0.0
         if c.compensation:
             ff_z = (m.heave_inertia_kg * ref.depth_acc_mps2
@@ -254,9 +262,9 @@ class NlpidController:
                        * abs(est.heave_mps)) * ref.depth_rate_mps + m.net_buoyancy_n)
         fz_unsat = ff_z - (p_z + i_z + d_z)
         # yaw axis
-        e_y = wrap_angle(est.yaw_rad - ref.yaw_rad)
+        e_y = wrap_angle(est.yaw_rad - ref.yaw_rad, xp)
         e_y_dot = est.yaw_rate_radps - ref.yaw_rate_radps
-        p_y, i_y, d_y = c.yaw.feedback(e_y, st.integral_yaw_rads, e_y_dot)
+        p_y, i_y, d_y = c.yaw.feedback(e_y, st.integral_yaw_rads, e_y_dot, xp)
         ff_y = 0.0
         if c.compensation:
             ff_y = (m.yaw_inertia_kgm2 * ref.yaw_acc_radps2
@@ -265,14 +273,14 @@ class NlpidController:
         tz_unsat = ff_y - (p_y + i_y + d_y)
         # integrals for the next step (rectangle rule, conditional integration)
         st.integral_depth_ms = _integrate(st.integral_depth_ms, e_z, dt_s, fz_unsat,
-                                          c.max_force_n, c.integral_limit_depth_ms)
+                                          c.max_force_n, c.integral_limit_depth_ms, xp)
         st.integral_yaw_rads = _integrate(st.integral_yaw_rads, e_y, dt_s, tz_unsat,
-                                          c.max_torque_nm, c.integral_limit_yaw_rads)
+                                          c.max_torque_nm, c.integral_limit_yaw_rads, xp)
         st.terms = {'depth.p': p_z, 'depth.i': i_z, 'depth.d': d_z, 'depth.ff': ff_z,
                     'yaw.p': p_y, 'yaw.i': i_y, 'yaw.d': d_y, 'yaw.ff': ff_y,
                     'depth.error_m': e_z, 'yaw.error_rad': e_y}
-        return BodyWrench(force_z_n=_clip(fz_unsat, c.max_force_n),
-                          torque_z_nm=_clip(tz_unsat, c.max_torque_nm))
+        return BodyWrench(force_z_n=xp.clip(fz_unsat, -c.max_force_n, c.max_force_n),
+                          torque_z_nm=xp.clip(tz_unsat, -c.max_torque_nm, c.max_torque_nm))
 
     def init_bumpless(self, est: VehicleState, ref: ReferenceSample,
                       command: BodyWrench) -> bool:

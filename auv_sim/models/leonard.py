@@ -44,6 +44,11 @@ and the scenarios. As an Itô SDE the model adds white force and torque noise
 :math:`dw = \dot w\,dt + (\sigma_F / (m + m_a))\,dW_1`,
 :math:`dr = \dot r\,dt + (\sigma_\psi / (I_z + I_a))\,dW_2` (additive noise: every scheme
 of :mod:`auv_sim.sde` has strong order 1 on it; RK4 is the default for the drift).
+
+Drift, diffusion and outputs are written once for floats and arrays: their clipping and
+branching go through the model's math namespace :attr:`LeonardModel.xp`
+(:data:`~auv_sim.sde.SCALAR_MATH` by default; :data:`~auv_sim.sde.ARRAY_MATH` evaluates
+them on one numpy array of runs per state component, see :mod:`auv_control.batch`).
 """
 
 from __future__ import annotations
@@ -56,6 +61,7 @@ from auv_msgs_py.params import ParamSpec
 from auv_msgs_py.samples import VehicleState
 
 from .base import PlantSpec, register
+from ..sde import SCALAR_MATH
 
 GRAVITY_MPS2 = 9.80665
 
@@ -107,12 +113,15 @@ class LeonardParams:
 State = Tuple[float, float, float, float, float, float]
 
 
-def net_upward_force_n(p: LeonardParams, depth_m: float) -> float:
-    """Return the net upward hydrostatic force (N) at ``depth_m`` (see module docstring)."""
+def net_upward_force_n(p: LeonardParams, depth_m: float, xp: Any = SCALAR_MATH) -> float:
+    """
+    Return the net upward hydrostatic force (N) at ``depth_m`` (see module docstring).
+
+    ``xp`` is the math namespace (:data:`~auv_sim.sde.ARRAY_MATH` for an array of depths).
+    """
     weight = p.mass_kg * GRAVITY_MPS2
     buoyancy = weight + p.net_buoyancy_n
-    frac = 1.0 + depth_m / p.hull_height_m
-    frac = 0.0 if frac < 0.0 else (1.0 if frac > 1.0 else frac)
+    frac = xp.clip(1.0 + depth_m / p.hull_height_m, 0.0, 1.0)
     return frac * buoyancy - weight
 
 
@@ -157,6 +166,8 @@ class LeonardModel:
         self.current_torque_nm = 0.0
         #: hanging payload (auv_sim.scenarios.Payload) or None
         self.payload = None
+        #: math namespace of drift, diffusion and outputs (ARRAY_MATH: arrays of runs)
+        self.xp: Any = SCALAR_MATH
 
     @property
     def noise_dim(self) -> int:
@@ -170,10 +181,11 @@ class LeonardModel:
 
     def diffusion(self, t: float, x: State) -> Tuple[State, State]:
         """Return the two additive noise columns (heave and yaw momentum)."""
-        p = self.params
+        p, payload = self.params, self.payload
         inertia = p.heave_inertia_kg
-        if self.payload is not None and x[0] < self.payload.release_depth_m:
-            inertia += self.payload.mass_kg
+        if payload is not None:
+            inertia = inertia + self.xp.where(x[0] < payload.release_depth_m,
+                                              payload.mass_kg, 0.0)
         return ((0.0, p.process_noise_force_nrs / inertia, 0.0, 0.0, 0.0, 0.0),
                 (0.0, 0.0, 0.0, p.process_noise_torque_nmrs / p.yaw_inertia_kgm2, 0.0, 0.0))
 
@@ -187,20 +199,22 @@ class LeonardModel:
 
     def rhs(self, x: State, force_cmd_n: float, torque_cmd_nm: float) -> State:
         """Return dx/dt of the model at state ``x`` under the (unsaturated) command."""
-        p = self.params
+        p, xp = self.params, self.xp
         z, w, _psi, r, fz, tz = x
         f_lim, t_lim = p.max_heave_force_n, p.max_yaw_torque_nm
-        fc = min(f_lim, max(-f_lim, force_cmd_n))
-        tc = min(t_lim, max(-t_lim, torque_cmd_nm))
+        fc = xp.clip(force_cmd_n, -f_lim, f_lim)
+        tc = xp.clip(torque_cmd_nm, -t_lim, t_lim)
         inv_tt = 1.0 / p.thruster_time_constant_s
         w_rel = w - self.water_heave_mps
         force = (fz + self.disturbance_force_n - p.damping_heave_lin_nspm * w_rel
-                 - p.damping_heave_quad_ns2pm2 * abs(w_rel) * w_rel - net_upward_force_n(p, z))
+                 - p.damping_heave_quad_ns2pm2 * abs(w_rel) * w_rel
+                 - net_upward_force_n(p, z, xp))
         inertia = p.heave_inertia_kg
         payload = self.payload
-        if payload is not None and z < payload.release_depth_m:
-            force += payload.weight_n
-            inertia += payload.mass_kg
+        if payload is not None:  # hanging above its release depth (a 0 added below it)
+            hanging = z < payload.release_depth_m
+            force = force + xp.where(hanging, payload.weight_n, 0.0)
+            inertia = inertia + xp.where(hanging, payload.mass_kg, 0.0)
         w_dot = force / inertia
         r_dot = (tz + self.disturbance_torque_nm + self.current_torque_nm
                  - p.damping_yaw_lin_nmsprad * r
@@ -280,8 +294,9 @@ def _initial(model: LeonardModel, p: Mapping[str, Any]) -> State:
 
 
 def _vehicle_state(model: LeonardModel, x: State) -> VehicleState:
+    xp = model.xp
     return VehicleState(depth_m=x[0], heave_mps=x[1],
-                        yaw_rad=math.atan2(math.sin(x[2]), math.cos(x[2])), yaw_rate_radps=x[3])
+                        yaw_rad=xp.atan2(xp.sin(x[2]), xp.cos(x[2])), yaw_rate_radps=x[3])
 
 
 def _apply_scenario(model: LeonardModel, cfg: Mapping[str, Any]) -> None:

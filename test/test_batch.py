@@ -1,0 +1,206 @@
+"""
+Monte Carlo batch (``auv_control.batch``): run k of the batch is the scalar run of seed k.
+
+The scalar path is :func:`auv_control.batch.run_scalar`: the plant stage of ``auv sim``
+(:class:`auv_sim.stages.PlantStage`: its model built from the parameters, its scheme and
+step, its ``plant`` stream, its ``tick`` and ``on_wrench``) and the law built by the
+registry (as the controller stage builds it), stepped on the plant's true state. The
+batch does not re-implement any of it: it runs the same model methods (through the same
+``auv_sim.sde`` stepper), the same ``vehicle_state`` and the same ``law.step`` with numpy
+arrays of runs and the array math namespace. So agreement to 1e-12 (here: exact equality
+is observed, the bound is what is asserted) checks the array path of that shared code
+and that each run draws its own stream in the plant's order. Runs with different seeds
+differ, so a batch that mixed up the streams would fail.
+"""
+
+import os
+
+from auv_control.batch import bench_monte_carlo, run_batch, run_naive, run_scalar, summary
+from auv_control.controllers.nlpid import NlpidController, NlpidState, saturated_term, \
+    wrap_angle
+from auv_control.runner import resolve_graph
+from auv_msgs_py.samples import ReferenceSample, VehicleState
+from auv_sim.models.leonard import LeonardModel, LeonardParams, net_upward_force_n
+from auv_sim.scenarios import Payload
+from auv_sim.sde import ARRAY_MATH
+import numpy as np
+import pytest
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+TOL = 1e-12
+SEEDS = [0, 1, 7]
+
+
+def _params(*overrides, files=()):
+    return resolve_graph([os.path.join(ROOT, 'config', f) for f in files], list(overrides))
+
+
+def _assert_runs_equal(batch, seeds, params, duration_s):
+    for j, seed in enumerate(seeds):
+        ref = run_scalar(params, seed, duration_s)
+        assert batch.truth[:, :, j].shape == ref.truth[:, :, 0].shape
+        assert np.max(np.abs(batch.truth[:, :, j] - ref.truth[:, :, 0])) <= TOL, seed
+        assert np.max(np.abs(batch.command[:, :, j] - ref.command[:, :, 0])) <= TOL, seed
+        assert batch.rms_depth_error_m[j] == pytest.approx(ref.rms_depth_error_m[0],
+                                                           abs=TOL)
+        assert batch.rms_yaw_error_rad[j] == pytest.approx(ref.rms_yaw_error_rad[0],
+                                                           abs=TOL)
+
+
+# --- batch == scalar, run by run --------------------------------------------------------
+@pytest.mark.parametrize('law', ['nlpid', 'nlpd', 'pid', 'pd'])
+def test_batch_equals_scalar_run_by_run(law):
+    params = _params(f'controller:controller:={law}')
+    batch = run_batch(params, SEEDS, 3.0, record=True)
+    assert batch.truth.shape == (76, 6, 3)
+    _assert_runs_equal(batch, SEEDS, params, 3.0)
+    # the runs differ (each has its own stream), so the check above can fail
+    assert np.max(np.abs(batch.truth[:, 0, 0] - batch.truth[:, 0, 1])) > 1e-6
+    assert batch.truth[-1, 0, 0] > 0.02  # and the vehicle follows the reference down
+
+
+@pytest.mark.parametrize('overrides', [
+    ('plant:scheme:=euler_maruyama', 'plant:path_substeps:=2'),
+    ('plant:scheme:=milstein', 'plant:internal_step_s:=0.004'),
+    ('plant:noise:=false', 'plant:disturbance.force_z_n:=3.0',
+     'plant:disturbance.torque_z_nm:=0.4'),
+    ('plant:scenario:=parametric', 'controller:nlpid.depth.integral_limit:=0.05'),
+])
+def test_batch_equals_scalar_other_configurations(overrides):
+    params = _params(*overrides)
+    batch = run_batch(params, SEEDS[:2], 2.0, record=True)
+    _assert_runs_equal(batch, SEEDS[:2], params, 2.0)
+
+
+def test_batch_equals_scalar_with_payload():
+    # paper 002 Sec. 4.5's payload; a depth sine about its 0.30 m release depth
+    params = _params('reference:trajectory:=sine', 'reference:target.depth_m:=0.3',
+                     'reference:sine.amplitude_m:=0.1', 'reference:sine.omega_radps:=2.0',
+                     files=('leonard.yaml', 'paper002_payload.yaml'))
+    batch = run_batch(params, SEEDS[:2], 4.0, record=True)
+    depth = batch.truth[:, 0, :]
+    assert depth.min() < 0.3 < depth.max()  # both sides of the release depth
+    _assert_runs_equal(batch, SEEDS[:2], params, 4.0)
+
+
+def test_run_k_does_not_depend_on_the_batch():
+    params = _params()
+    alone = run_batch(params, [3], 2.0, record=True)
+    five = run_batch(params, range(5), 2.0, record=True)
+    chunked = run_batch(params, range(5), 2.0, record=True, chunk_runs=2, workers=2)
+    assert np.array_equal(alone.truth[:, :, 0], five.truth[:, :, 3])
+    assert np.array_equal(five.truth, chunked.truth)
+    assert np.array_equal(five.command, chunked.command)
+    assert np.array_equal(five.rms_depth_error_m, chunked.rms_depth_error_m)
+    assert list(chunked.seeds) == [0, 1, 2, 3, 4]
+
+
+def test_naive_baseline_computes_the_same_loop():
+    params = _params()
+    naive, ref = run_naive(params, 5, 2.0), run_scalar(params, 5, 2.0)
+    assert np.max(np.abs(naive.truth - ref.truth)) <= TOL
+    assert np.max(np.abs(naive.command - ref.command)) <= TOL
+    assert naive.rms_depth_error_m[0] == pytest.approx(ref.rms_depth_error_m[0], abs=TOL)
+
+
+def test_batch_tracks_the_mission_and_counts_path_steps():
+    params = _params()
+    result = run_batch(params, range(16), 12.0)
+    # 301 ticks, 300 periods of 8 RK4 steps of 5 ms per run
+    assert result.path_steps == 16 * 300 * 8
+    assert result.times_s[-1] == pytest.approx(12.0)
+    stats = summary(result)
+    assert 0.0 < stats['rms_depth_error_m.mean'] < 0.05
+    assert stats['rms_depth_error_m.std'] > 0.0  # the seeds matter
+    assert np.all(result.max_abs_depth_error_m >= result.rms_depth_error_m)
+
+
+@pytest.mark.parametrize('overrides, match', [
+    (('plant:scenario:=current',), 'current'),
+    (('controller:controller:=backstepping',), 'no array path'),
+    (('plant:model:=remus_dive', 'controller:controller:=open_loop'), 'no array path'),
+])
+def test_unsupported_configurations_are_refused(overrides, match):
+    with pytest.raises(ValueError, match=match):
+        run_batch(_params(*overrides), [0], 1.0)
+
+
+def test_bad_arguments_are_refused():
+    params = _params()
+    with pytest.raises(ValueError, match='at least one seed'):
+        run_batch(params, [], 1.0)
+    with pytest.raises(ValueError, match='>= 0'):
+        run_batch(params, [-1], 1.0)
+    with pytest.raises(ValueError, match='duration'):
+        run_batch(params, [0], 0.0)
+    with pytest.raises(ValueError, match='rk4 only'):
+        run_naive(_params('plant:scheme:=milstein'), 0, 1.0)
+
+
+# --- the shared code on arrays, element by element -----------------------------------------
+def test_law_functions_on_arrays_equal_the_float_path():
+    rng = np.random.default_rng(1)
+    h = np.concatenate([rng.normal(0.0, 0.3, 200), [0.0, 0.05, -0.05, 1e-9]])
+    for b, d, mu in ((20.0, 0.05, 0.1), (1.0, 0.015, 0.2), (3.0, 1.0, 1.0)):
+        out = saturated_term(h, b, d, mu, ARRAY_MATH)
+        assert np.array_equal(out, [saturated_term(float(v), b, d, mu) for v in h])
+    angles = rng.uniform(-20.0, 20.0, 200)
+    assert np.array_equal(wrap_angle(angles, ARRAY_MATH), [wrap_angle(float(a)) for a in angles])
+
+
+def test_law_step_on_arrays_equals_the_float_path():
+    rng = np.random.default_rng(2)
+    n = 64
+    est = VehicleState(depth_m=rng.normal(0.3, 0.5, n), heave_mps=rng.normal(0.0, 0.5, n),
+                       yaw_rad=rng.uniform(-3.0, 3.0, n), yaw_rate_radps=rng.normal(0.0, 1, n))
+    ref = ReferenceSample(depth_m=0.3, depth_rate_mps=0.02, depth_acc_mps2=0.01, yaw_rad=1.0,
+                          yaw_rate_radps=0.1, yaw_acc_radps2=-0.05)
+    integrals = rng.uniform(-2.0, 2.0, (2, n))
+    vec = NlpidController()
+    vec.xp, vec.state = ARRAY_MATH, NlpidState(integrals[0].copy(), integrals[1].copy())
+    cmd = vec.step(est, ref, 0.04)
+    saturated = 0
+    for j in range(n):
+        one = NlpidController()
+        one.state = NlpidState(float(integrals[0, j]), float(integrals[1, j]))
+        c = one.step(VehicleState(depth_m=float(est.depth_m[j]),
+                                  heave_mps=float(est.heave_mps[j]),
+                                  yaw_rad=float(est.yaw_rad[j]),
+                                  yaw_rate_radps=float(est.yaw_rate_radps[j])), ref, 0.04)
+        assert (c.force_z_n, c.torque_z_nm) == (cmd.force_z_n[j], cmd.torque_z_nm[j])
+        assert one.state.integral_depth_ms == vec.state.integral_depth_ms[j]
+        assert one.state.integral_yaw_rads == vec.state.integral_yaw_rads[j]
+        saturated += abs(c.force_z_n) == 44.0
+    assert 0 < saturated < n  # both branches of the anti-windup are exercised
+
+
+def test_model_on_arrays_equals_the_float_path():
+    rng = np.random.default_rng(3)
+    n = 64
+    x = (rng.uniform(-0.6, 0.8, n), rng.normal(0.0, 0.5, n), rng.normal(0.0, 3.0, n),
+         rng.normal(0.0, 1.0, n), rng.normal(0.0, 30.0, n), rng.normal(0.0, 10.0, n))
+    fc, tc = rng.normal(0.0, 60.0, n), rng.normal(0.0, 20.0, n)
+    params = LeonardParams()
+    scalar, vec = LeonardModel(params), LeonardModel(params)
+    vec.xp = ARRAY_MATH
+    for model in (scalar, vec):
+        model.payload = Payload(weight_n=9.81, mass_kg=1.0, release_depth_m=0.3)
+        model.disturbance_force_n, model.water_heave_mps = 1.5, 0.05
+    dx = vec.rhs(x, fc, tc)
+    g = vec.diffusion(0.0, x)
+    assert np.array_equal(net_upward_force_n(params, x[0], ARRAY_MATH),
+                          [net_upward_force_n(params, float(z)) for z in x[0]])
+    for j in range(n):
+        xj = tuple(float(c[j]) for c in x)
+        assert scalar.rhs(xj, float(fc[j]), float(tc[j])) == tuple(float(c[j]) for c in dx)
+        gj = scalar.diffusion(0.0, xj)
+        assert gj[0][1] == (g[0][1][j] if np.ndim(g[0][1]) else g[0][1])
+        assert gj[1] == g[1]
+
+
+def test_bench_figures_quick():
+    rows = bench_monte_carlo(quick=True)
+    names = [r.name for r in rows]
+    assert len(rows) == 5 and 'vectorized' in names[0] and rows[0].target == 1e7
+    assert all(r.value > 0.0 for r in rows)
+    assert rows[3].value == pytest.approx(rows[0].value / rows[2].value)
