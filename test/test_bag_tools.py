@@ -117,9 +117,8 @@ def test_killed_bag_is_reindexed_to_the_exact_prefix_of_the_run(runs, tmp_path):
     assert custom['mode'] == 'sim' and custom['seed'] == '2'
     assert custom['auv_control.reindex'] == f'auv bag reindex: {len(got)} messages recovered'
     assert result.custom_data_source == 'the MCAP run_info metadata record'
-    assert canonical_payloads(killed, [TRUTH])[TRUTH] == \
-        canonical_payloads(tmp / 'full', [TRUTH])[TRUTH][:len(canonical_payloads(
-            killed, [TRUTH])[TRUTH])]
+    recovered = canonical_payloads(killed, [TRUTH])[TRUTH]
+    assert recovered == canonical_payloads(tmp / 'full', [TRUTH])[TRUTH][:len(recovered)]
 
 
 @pytest.mark.parametrize('damage', ['truncate', 'flip'])
@@ -188,19 +187,29 @@ def test_decode_accepts_rclpy_trailing_bytes_and_rejects_garbage():
         header_stamp_ns(b'\x01\x02')
 
 
-def _auv(*args, cwd=None):
-    return subprocess.run([sys.executable, '-m', 'auv_control.cli.main', *args],
-                          capture_output=True, text=True, timeout=120, cwd=cwd)
+class _Proc:
+    """What ``auv ARGS`` did, run in this process (``main`` is the console entry point)."""
+
+    def __init__(self, capsys, args):
+        from auv_control.cli.main import main
+        capsys.readouterr()
+        self.returncode = main([str(a) for a in args])
+        out = capsys.readouterr()
+        self.stdout, self.stderr = out.out, out.err
 
 
-def test_bag_info_cli_states_and_checks(runs, tmp_path):
+def _auv(capsys, *args):
+    return _Proc(capsys, args)
+
+
+def test_bag_info_cli_states_and_checks(runs, tmp_path, capsys):
     tmp, _ = runs
-    ok = _auv('bag', 'info', str(tmp / 'full'), '--check')
+    ok = _auv(capsys, 'bag', 'info', str(tmp / 'full'), '--check')
     assert ok.returncode == 0, ok.stderr
     assert 'state: complete' in ok.stdout and 'mode sim' in ok.stdout
     assert f'{TRUTH}  ' in ok.stdout and '25.000' in ok.stdout
     killed = _copy(tmp / 'full_2000000000', tmp_path / 'killed')
-    bad = _auv('bag', 'info', str(killed), '--check', '--json', str(tmp_path / 'i.json'))
+    bad = _auv(capsys, 'bag', 'info', str(killed), '--check', '--json', str(tmp_path / 'i.json'))
     assert bad.returncode == 1
     assert 'INCOMPLETE' in bad.stdout and f'auv bag reindex {killed}' in bad.stdout
     import json
@@ -213,7 +222,7 @@ def test_bag_info_cli_states_and_checks(runs, tmp_path):
     fixed = _copy(tmp / 'full', tmp_path / 'edited')
     meta = fixed / 'metadata.yaml'
     meta.write_text(meta.read_text().replace('message_count: 101', 'message_count: 99', 1))
-    edited = _auv('bag', 'info', str(fixed), '--check')
+    edited = _auv(capsys, 'bag', 'info', str(fixed), '--check')
     assert edited.returncode == 1
     assert 'metadata.yaml gives 99 messages on' in edited.stdout
 
@@ -223,22 +232,23 @@ def test_bag_info_cli_states_and_checks(runs, tmp_path):
     (['bag', 'reindex', 'missing_bag'], 'bag directory not found: missing_bag'),
     (['bag', 'info', '.'], 'holds no .mcap file'),
 ])
-def test_bag_cli_errors_are_one_line(args, words, tmp_path):
-    proc = _auv(*args, cwd=tmp_path)
+def test_bag_cli_errors_are_one_line(args, words, tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    proc = _auv(capsys, *args)
     assert proc.returncode == 2
     assert proc.stderr.strip().count('\n') == 0 and words in proc.stderr
     assert 'Traceback' not in proc.stderr
 
 
-def test_bag_reindex_cli(runs, tmp_path):
+def test_bag_reindex_cli(runs, tmp_path, capsys):
     tmp, flushes = runs
     killed = _copy(tmp / 'full_2000000000', tmp_path / 'killed')
-    proc = _auv('bag', 'reindex', str(killed))
+    proc = _auv(capsys, 'bag', 'reindex', str(killed))
     assert proc.returncode == 0, proc.stderr
     assert (f'full_0.mcap: rewritten with a summary, {flushes[1][0]} messages (read until: '
             'the file ends without a footer); old file kept as full_0.mcap.orig') in proc.stdout
     assert 'metadata.yaml written (run metadata from the MCAP run_info' in proc.stdout
-    again = _auv('bag', 'reindex', str(killed))
+    again = _auv(capsys, 'bag', 'reindex', str(killed))
     assert again.returncode == 0 and 'nothing to do' in again.stdout
 
 

@@ -2,8 +2,9 @@
 ``auv analyze`` and ``auv bag info|reindex``: what a recorded run did, and bag repair.
 
 ``auv analyze BAG [BAG ...]`` prints the analysis of
-:func:`~auv_control.analysis.bag_report.analyze_bag` (tracking, estimation, command,
-observer, timing, events, diagnostics); with several bags, one comparison row per bag.
+:func:`~auv_control.analysis.bag_metrics.analyze_bag` (tracking, estimation, command,
+saturation, observer, timing, events, diagnostics); with several bags, one comparison row
+per bag; ``--json`` writes everything, with the flat metric keys of ``auv campaign``.
 ``auv bag info BAG`` lists a bag's files, state, run metadata and topics, checking the
 MCAP summary and ``metadata.yaml`` against the messages actually read; ``auv bag reindex
 BAG`` rebuilds the summary and ``metadata.yaml`` of a bag whose recorder was killed
@@ -82,77 +83,83 @@ def _g(value: Optional[float]) -> str:
     return 'n/a' if value is None or not math.isfinite(value) else f'{value:.4g}'
 
 
-def report_lines(report: Any) -> List[str]:
-    """Return a :class:`~auv_control.analysis.bag_report.BagReport` as printable lines."""
-    from ..analysis.bag_report import RUN_KEYS
+def report_lines(analysis: Any) -> List[str]:
+    """Return a :class:`~auv_control.analysis.bag_metrics.BagAnalysis` as printable lines."""
+    from ..analysis.run_data import RUN_KEYS
 
-    run = ', '.join(f'{k} {report.run[k]}' for k in RUN_KEYS[:5] if report.run.get(k))
-    out = [f'bag: {report.path}' + (f'  ({run})' if run else '')]
-    out += [f'note: {n}' for n in report.notes]
-    out.append(f'{report.ticks} ticks at {1.0 / report.period_s:.3f} Hz over '
-               f'{report.span_s:.3f} s ({report.missing_ticks} missing); window t = '
-               f'{report.window_s[0]:.2f} .. {report.window_s[1]:.2f} s')
+    m = analysis.metrics
+    run = ', '.join(f'{k} {m.run[k]}' for k in RUN_KEYS[:5] if m.run.get(k))
+    out = [f'bag: {analysis.path}' + (f'  ({run})' if run else '')]
+    out += [f'note: {n}' for n in m.notes]
+    out.append(f'{m.ticks} ticks at {1.0 / m.period_s:.3f} Hz over {m.span_s:.3f} s '
+               f'({m.missing_ticks} missing); window t = {m.window_s[0]:.2f} .. '
+               f'{m.window_s[1]:.2f} s')
     headers = ['axis', 'unit', 'samples', 'RMSE', 'mean', 'max |e|', 'final', 'IAE']
-    for title, rows in (('tracking (truth - reference, matched by stamp)', report.tracking),
-                        ('estimation (estimate - truth, matched by stamp)',
-                         report.estimation)):
+    for title, rows in (('tracking (truth - reference, matched by stamp)', m.tracking),
+                        ('estimation (estimate - truth, matched by stamp)', m.estimation)):
         if rows:
             out += ['', title, table(headers, [
                 [a.axis, a.unit, a.samples, _g(a.rmse), _g(a.mean), _g(a.max_abs),
                  _g(a.final), _g(a.iae)] for a in rows], 'llrrrrrr')]
-    if report.effort:
-        out += ['', 'command', table(
-            ['channel', 'unit', 'samples', 'RMS', 'max |u|', 'variation /s'],
-            [[e.channel, e.unit, e.samples, _g(e.rms), _g(e.max_abs), _g(e.variation_per_s)]
-             for e in report.effort], 'llrrrr')]
-    if report.observer:
-        out += ['', 'observer: ' + ', '.join(f'{k} {_g(v)}' for k, v in
-                                             report.observer.items())]
-    if report.timing:
+    if m.effort:
+        out += ['', 'command (L2 = sum of u^2 T, in unit^2 s)', table(
+            ['channel', 'unit', 'samples', 'RMS', 'max |u|', 'limit', 'L2', 'variation /s'],
+            [[e.channel, e.unit, e.samples, _g(e.rms), _g(e.max_abs),
+              '' if e.limit is None else _g(e.limit), _g(e.l2), _g(e.variation_per_s)]
+             for e in m.effort], 'llrrrrrr')]
+        out.append('saturation: ' + (
+            f'{100 * m.saturation_fraction:.1f} % of the commands have a channel at the '
+            "plant's actuator limit" if math.isfinite(m.saturation_fraction) else
+            'n/a (no actuator limits known for this model)'))
+    if m.observer:
+        out += ['', 'observer: ' + ', '.join(f'{k} {_g(v)}' for k, v in m.observer.items())]
+    if m.timing:
         out += ['', 'timing over the whole bag, ms (age = log time - stamp; after truth = '
                     'log time - log time of the true state of that stamp)', table(
                         ['topic', 'msgs', 'missing', 'dup', 'max gap', 'age p50', 'age max',
                          'after truth p50', 'p95', 'max'],
                         [[t.topic, t.messages, t.missing, t.duplicates, _g(t.max_gap_ms),
                           _g(t.age_p50_ms), _g(t.age_max_ms), _g(t.delay_p50_ms),
-                          _g(t.delay_p95_ms), _g(t.delay_max_ms)] for t in report.timing],
+                          _g(t.delay_p95_ms), _g(t.delay_max_ms)] for t in m.timing],
                         'lrrrrrrrrr')]
-    if report.events:
+    if m.events:
         out += ['', 'events', table(['t s', 'source', 'message'],
                                     [[f'{e.t_s:.3f}', e.source, e.message]
-                                     for e in report.events], 'rll')]
-    if report.statuses:
+                                     for e in m.events], 'rll')]
+    if m.statuses:
         out += ['', 'diagnostics', table(
             ['status', 'reports', 'worst', 'last message'],
             [[s.name, s.reports, _LEVELS.get(s.worst_level, str(s.worst_level)),
-              s.last_message] for s in report.statuses], 'lrll')]
+              s.last_message] for s in m.statuses], 'lrll')]
     return out
 
 
-def comparison_table(reports: Sequence[Any]) -> str:
-    """Return one row per report: run, window, RMSE per tracking axis, timing worst cases."""
+def comparison_table(analyses: Sequence[Any]) -> str:
+    """Return one row per bag: run, window, RMSE per tracked axis, effort, timing."""
     axes: List[str] = []
-    for r in reports:
-        axes += [f'{a.axis} {a.unit}' for a in r.tracking if f'{a.axis} {a.unit}' not in axes]
+    for a in analyses:
+        axes += [f'{x.axis} {x.unit}' for x in a.metrics.tracking
+                 if f'{x.axis} {x.unit}' not in axes]
     rows = []
-    for r in reports:
-        rmse = {f'{a.axis} {a.unit}': a.rmse for a in r.tracking}
-        est = r.axis('depth', estimation=True)
-        timing = [t for t in r.timing if t.topic != 'truth']
-        rows.append([Path(r.path).name, r.run.get('mode', '?'), r.run.get('model', '?'),
-                     r.run.get('controller', '?'), r.run.get('seed', '?'),
-                     f'{r.window_s[0]:.1f}-{r.window_s[1]:.1f}']
-                    + [_g(rmse.get(a)) for a in axes]
-                    + [_g(est.rmse if est else None), r.missing_ticks
-                       + max((t.missing for t in timing), default=0),
-                       _g(max((t.delay_max_ms for t in timing), default=float('nan')))])
+    for a in analyses:
+        m = a.metrics
+        flat = m.flat()
+        rmse = {f'{x.axis} {x.unit}': x.rmse for x in m.tracking}
+        est = m.axis('depth', estimation=True)
+        rows.append([Path(a.path).name, m.run.get('mode', '?'), m.run.get('model', '?'),
+                     m.run.get('controller', '?'), m.run.get('seed', '?'),
+                     f'{m.window_s[0]:.1f}-{m.window_s[1]:.1f}']
+                    + [_g(rmse.get(x)) for x in axes]
+                    + [_g(est.rmse if est else None), _g(100 * m.saturation_fraction),
+                       int(flat['timing.missing_ticks'] + flat['timing.unanswered']),
+                       _g(flat['timing.delay_max_ms'])])
     return table(['bag', 'mode', 'model', 'controller', 'seed', 'window s']
-                 + [f'RMSE {a}' for a in axes]
-                 + ['est. RMSE depth m', 'missing', 'max delay ms'],
-                 rows, 'llllrr' + 'r' * (len(axes) + 3))
+                 + [f'RMSE {x}' for x in axes]
+                 + ['est. RMSE depth m', 'saturated %', 'missing', 'max delay ms'],
+                 rows, 'llllrr' + 'r' * (len(axes) + 4))
 
 
-def plot_reports(reports: Sequence[Any], path: Path) -> Path:
+def plot_reports(analyses: Sequence[Any], path: Path) -> Path:
     """
     Write one PNG panel per tracked axis and command channel; several bags are overlaid.
 
@@ -168,6 +175,7 @@ def plot_reports(reports: Sequence[Any], path: Path) -> Path:
         import matplotlib.pyplot as plt
     except ImportError:
         raise CliError('--plot needs matplotlib (pip install matplotlib)') from None
+    reports = [a.metrics for a in analyses]
     panels: List[str] = []
     for r in reports:
         panels += [p for p in r.series if p not in panels]
@@ -180,7 +188,7 @@ def plot_reports(reports: Sequence[Any], path: Path) -> Path:
             data = r.series.get(panel)
             if data is None:
                 continue
-            name = Path(r.path).name if len(reports) > 1 else ''
+            name = Path(analyses[i].path).name if len(reports) > 1 else ''
             color = f'C{i}'
             if 'command' in data:
                 ax.plot(data['t_s'], data['command'], color=color, lw=1, label=name or None)
@@ -221,7 +229,7 @@ def _write_json(target: str, data: Any) -> None:
 @guarded
 def run_analyze(args: argparse.Namespace) -> int:
     """Run ``auv analyze``."""
-    from ..analysis.bag_report import analyze_bag
+    from ..analysis.bag_metrics import analyze_bag
 
     if args.start < 0 or (args.end is not None and args.end <= args.start):
         raise CliError(f'the window needs 0 <= --start < --end, got --start {args.start} '
