@@ -304,3 +304,12 @@ def test_analyze_cli_window_error_is_one_line(hand_bag, capsys):
     proc = _auv(capsys, 'analyze', str(hand_bag), '--start', '9')
     assert proc.returncode == 2 and proc.stderr.count('\n') == 1
     assert 'holds no true-state sample (the run spans 0 .. 0.400 s)' in proc.stderr
+
+
+@pytest.mark.parametrize('args', [['analyze'], ['bag'], ['bag', 'info'], ['bag', 'reindex']])
+def test_every_analysis_command_has_help(args, capsys):
+    from auv_control.cli.main import main
+    with pytest.raises(SystemExit) as exc:
+        main([*args, '--help'])
+    assert exc.value.code == 0
+    assert capsys.readouterr().out.startswith(f'usage: auv {" ".join(args)}')

@@ -31,7 +31,7 @@ from typing import Any, Dict, List, Mapping, Optional, Tuple
 from auv_msgs_py.topics import ACTUATOR_NAMES, LOOP_RATE_HZ, topic, TOPICS
 import yaml
 
-from ..bag.scan import BagScan, decode, header_stamp_ns, scan_bag
+from ..bag.scan import BagScan, decode, header_stamp_ns, scan_bag, YAML_LOADER
 from ..bag.writer import BagError
 
 #: Topic keys published once per loop tick (timed per tick of the true-state grid).
@@ -265,7 +265,7 @@ class RunCollector:
         info: Dict[str, Any] = {}
         if self._run_info:
             try:
-                loaded = yaml.safe_load(self._run_info)
+                loaded = yaml.load(self._run_info, Loader=YAML_LOADER)
                 info = loaded if isinstance(loaded, dict) else {}
             except yaml.YAMLError:
                 info = {}

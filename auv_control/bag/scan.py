@@ -37,6 +37,8 @@ import yaml
 from .writer import BagError, typestore
 
 MCAP_MAGIC = b'\x89MCAP0\r\n'
+#: The libyaml safe loader when PyYAML has it (metadata.yaml holds every QoS profile).
+YAML_LOADER = getattr(yaml, 'CSafeLoader', yaml.SafeLoader)
 #: Trailing bytes after a CDR message that :func:`decode` accepts (rclpy leaves up to 8
 #: after an empty float64 sequence, CDR allows 3 of final padding).
 MAX_TRAILING_BYTES = 16
@@ -321,7 +323,7 @@ def read_metadata(bag_dir: str | os.PathLike) -> Optional[dict]:
         return None
     try:
         with open(path, encoding='utf-8') as fh:
-            info = (yaml.safe_load(fh) or {}).get('rosbag2_bagfile_information')
+            info = (yaml.load(fh, Loader=YAML_LOADER) or {}).get('rosbag2_bagfile_information')
     except (OSError, yaml.YAMLError, AttributeError) as exc:
         raise BagError(f'cannot read {path}: {exc}') from None
     if not isinstance(info, dict):
