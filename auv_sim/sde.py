@@ -56,11 +56,16 @@ def _where_float(cond: bool, a: float, b: float) -> float:
     return a if cond else b
 
 
+def _maximum_float(a: float, b: float) -> float:
+    return a if a > b else b  # (three times faster than the builtin max)
+
+
 #: The math of array-capable model and law code on floats: ``clip(x, lo, hi)`` (NaN passes
 #: through, as with numpy), ``where(cond, a, b)``, ``maximum(a, b)``, ``sin``, ``cos``,
 #: ``atan2``. Conditions combine with ``&`` and ``|``, which Python bools support too.
-SCALAR_MATH: Any = SimpleNamespace(clip=_clip_float, where=_where_float, maximum=max,
-                                   sin=math.sin, cos=math.cos, atan2=math.atan2)
+SCALAR_MATH: Any = SimpleNamespace(clip=_clip_float, where=_where_float,
+                                   maximum=_maximum_float, sin=math.sin, cos=math.cos,
+                                   atan2=math.atan2)
 #: The same primitives on numpy arrays (one element per run, see :mod:`auv_control.batch`).
 ARRAY_MATH: Any = SimpleNamespace(clip=_clip_array, where=np.where, maximum=np.maximum,
                                   sin=np.sin, cos=np.cos, atan2=np.arctan2)
@@ -220,7 +225,8 @@ def _rk4(model: SdeModel, x: Vec, t: float, h: float, u: Vec,
     y = [a + h / 6.0 * (b + 2.0 * c + 2.0 * d + e) for a, b, c, d, e in zip(x, k1, k2, k3, k4)]
     if dw is not None:
         for k, nk in enumerate(_noise(model, x, t, dw)):
-            y[k] += nk
+            if nk.__class__ is not float or nk:  # (a float 0: nothing to add)
+                y[k] += nk
     return tuple(y)
 
 

@@ -80,7 +80,11 @@ def saturated_term(h: float, b: float, d: float, mu: float, xp: Any = SCALAR_MAT
         Math namespace (:data:`~auv_sim.sde.ARRAY_MATH` when ``h`` is an array).
 
     """
-    return b * xp.maximum(abs(h), d) ** (mu - 1.0) * h
+    return _term(h, b, d, mu - 1.0, xp)
+
+
+def _term(h: float, b: float, d: float, exponent: float, xp: Any) -> float:
+    return b * xp.maximum(abs(h), d) ** exponent * h
 
 
 def wrap_angle(angle_rad: float, xp: Any = SCALAR_MATH) -> float:
@@ -102,12 +106,17 @@ class AxisGains:
     d_d: float
     mu_d: float
 
+    def __post_init__(self) -> None:
+        """Form (b, d, mu - 1) of each term once; :meth:`feedback` only looks them up."""
+        object.__setattr__(self, '_terms', ((self.b_p, self.d_p, self.mu_p - 1.0),
+                                            (self.b_i, self.d_i, self.mu_i - 1.0),
+                                            (self.b_d, self.d_d, self.mu_d - 1.0)))
+
     def feedback(self, e: float, e_int: float, e_dot: float, xp: Any = SCALAR_MATH
                  ) -> Tuple[float, float, float]:
-        """Return the P, I and D terms of eq. (24) (N or N m)."""
-        return (saturated_term(e, self.b_p, self.d_p, self.mu_p, xp),
-                saturated_term(e_int, self.b_i, self.d_i, self.mu_i, xp),
-                saturated_term(e_dot, self.b_d, self.d_d, self.mu_d, xp))
+        """Return the P, I and D terms of eq. (24) (N or N m): :func:`saturated_term`."""
+        (bp, dp, ep), (bi, di, ei), (bd, dd, ed) = self._terms
+        return _term(e, bp, dp, ep, xp), _term(e_int, bi, di, ei, xp), _term(e_dot, bd, dd, ed, xp)
 
     def linear_gains(self) -> Tuple[float, float, float]:
         r"""Return the gains inside the linear regions: :math:`b d^{\mu - 1}` for P, I, D."""
@@ -279,8 +288,9 @@ class NlpidController:
         st.terms = {'depth.p': p_z, 'depth.i': i_z, 'depth.d': d_z, 'depth.ff': ff_z,
                     'yaw.p': p_y, 'yaw.i': i_y, 'yaw.d': d_y, 'yaw.ff': ff_y,
                     'depth.error_m': e_z, 'yaw.error_rad': e_y}
-        return BodyWrench(force_z_n=xp.clip(fz_unsat, -c.max_force_n, c.max_force_n),
-                          torque_z_nm=xp.clip(tz_unsat, -c.max_torque_nm, c.max_torque_nm))
+        # positional: (force_x, force_y, force_z, torque_x, torque_y, torque_z)
+        return BodyWrench(0.0, 0.0, xp.clip(fz_unsat, -c.max_force_n, c.max_force_n),
+                          0.0, 0.0, xp.clip(tz_unsat, -c.max_torque_nm, c.max_torque_nm))
 
     def init_bumpless(self, est: VehicleState, ref: ReferenceSample,
                       command: BodyWrench) -> bool:

@@ -205,8 +205,11 @@ class LeonardModel:
         fc = xp.clip(force_cmd_n, -f_lim, f_lim)
         tc = xp.clip(torque_cmd_nm, -t_lim, t_lim)
         inv_tt = 1.0 / p.thruster_time_constant_s
-        w_rel = w - self.water_heave_mps
-        force = (fz + self.disturbance_force_n - p.damping_heave_lin_nspm * w_rel
+        # the external terms are floats; zeros are skipped (no array pass adding them)
+        water, ext_f = self.water_heave_mps, self.disturbance_force_n
+        ext_t, cur_t = self.disturbance_torque_nm, self.current_torque_nm
+        w_rel = w - water if water else w
+        force = ((fz + ext_f if ext_f else fz) - p.damping_heave_lin_nspm * w_rel
                  - p.damping_heave_quad_ns2pm2 * abs(w_rel) * w_rel
                  - net_upward_force_n(p, z, xp))
         inertia = p.heave_inertia_kg
@@ -216,8 +219,9 @@ class LeonardModel:
             force = force + xp.where(hanging, payload.weight_n, 0.0)
             inertia = inertia + xp.where(hanging, payload.mass_kg, 0.0)
         w_dot = force / inertia
-        r_dot = (tz + self.disturbance_torque_nm + self.current_torque_nm
-                 - p.damping_yaw_lin_nmsprad * r
+        torque = tz + ext_t if ext_t else tz
+        torque = torque + cur_t if cur_t else torque
+        r_dot = (torque - p.damping_yaw_lin_nmsprad * r
                  - p.damping_yaw_quad_nms2prad2 * abs(r) * r) / p.yaw_inertia_kgm2
         return (w, w_dot, r, r_dot, (fc - fz) * inv_tt, (tc - tz) * inv_tt)
 
