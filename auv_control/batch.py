@@ -417,38 +417,43 @@ def bench_monte_carlo(quick: bool) -> List[Any]:
     """
     Return the Monte Carlo throughput figures of ``auv bench`` (path-steps per second).
 
-    The vectorized batch (target 1e7 plant path-steps per wall second), the scalar path
-    and the naive baseline, on the default graph (Leonard, NLPID, RK4 at 5 ms, paper 002
-    mission), plus the ratios to the naive baseline.
+    On the default graph (Leonard, NLPID, RK4 at 5 ms, paper 002 mission): the batch
+    on one thread and on two (target 1e7 plant path-steps per wall second), the scalar
+    path and the naive baseline on one run, and the ratios to the naive baseline (one
+    core each). Best of the repeats; the spread is half their range.
     """
     from .cli.bench import Figure
     from .runner import resolve_graph
 
     params = resolve_graph([], [])
-    n_runs, batch_s, scalar_s, naive_s = (512, 1.0, 1.0, 1.0) if quick else (16384, 20.0,
-                                                                             10.0, 4.0)
-    repeats = 1 if quick else 3
+    if quick:
+        n_runs, batch_s, scalar_s, naive_s, repeats = 256, 1.0, 1.0, 1.0, 1
+    else:
+        n_runs, batch_s, scalar_s, naive_s, repeats = 8192, 20.0, 40.0, 10.0, 2
 
     def best(run: Callable[[], BatchResult]) -> Tuple[float, float]:
         rates = [run().path_steps_per_s for _ in range(repeats)]
         return max(rates), (max(rates) - min(rates)) / 2.0
 
-    plant = _plant(params, 0)
-    setup = _setup(plant, 1.0)
+    setup = _setup(_plant(params, 0), 1.0)
     step_ms = setup.period_ns * 1e-6 / setup.substeps
-    vec, vec_spread = best(lambda: run_batch(params, range(n_runs), batch_s))
-    scalar, scalar_spread = best(lambda: run_scalar(params, 0, scalar_s))
-    naive, naive_spread = best(lambda: run_naive(params, 0, naive_s))
-    tag = f'{plant.scheme} {step_ms:g} ms, {setup.substeps} steps per 25 Hz tick'
+    tag = f'N={n_runs} runs x {batch_s:g} s, {_plant(params, 0).scheme} {step_ms:g} ms steps'
+    vec1 = best(lambda: run_batch(params, range(n_runs), batch_s, workers=1))
+    vec2 = best(lambda: run_batch(params, range(n_runs), batch_s, workers=2))
+    scalar = best(lambda: run_scalar(params, 0, scalar_s))
+    naive = best(lambda: run_naive(params, 0, naive_s))
     return [
-        Figure(f'Monte Carlo vectorized, N={n_runs} runs x {batch_s:g} s, {tag} '
-               '(plant path-steps/s)', vec, 'steps/s', 1e7, True, vec_spread),
-        Figure('Monte Carlo scalar path, one run, plant stage + law (path-steps/s)', scalar,
-               'steps/s', None, True, scalar_spread),
-        Figure('Monte Carlo naive baseline, tiny numpy arrays + np.append logs '
-               '(path-steps/s)', naive, 'steps/s', None, True, naive_spread),
-        Figure('Monte Carlo vectorized / naive', vec / naive, 'x', None, True),
-        Figure('Monte Carlo scalar / naive', scalar / naive, 'x', None, True),
+        Figure(f'Monte Carlo vectorized, 1 thread, {tag} (plant path-steps/s)', vec1[0],
+               'steps/s', 1e7, True, vec1[1]),
+        Figure(f'Monte Carlo vectorized, 2 threads, {tag} (plant path-steps/s)', vec2[0],
+               'steps/s', 1e7, True, vec2[1]),
+        Figure('Monte Carlo scalar path, one run: plant stage + law (path-steps/s)',
+               scalar[0], 'steps/s', None, True, scalar[1]),
+        Figure('Monte Carlo naive baseline, one run: tiny numpy arrays + np.append logs '
+               '(path-steps/s)', naive[0], 'steps/s', None, True, naive[1]),
+        Figure('Monte Carlo vectorized (1 thread) / naive', vec1[0] / naive[0], 'x', None,
+               True),
+        Figure('Monte Carlo scalar / naive', scalar[0] / naive[0], 'x', None, True),
     ]
 
 

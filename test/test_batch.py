@@ -201,6 +201,7 @@ def test_model_on_arrays_equals_the_float_path():
 def test_bench_figures_quick():
     rows = bench_monte_carlo(quick=True)
     names = [r.name for r in rows]
-    assert len(rows) == 5 and 'vectorized' in names[0] and rows[0].target == 1e7
+    assert len(rows) == 6 and 'vectorized' in names[0] and rows[0].target == 1e7
     assert all(r.value > 0.0 for r in rows)
-    assert rows[3].value == pytest.approx(rows[0].value / rows[2].value)
+    assert rows[4].value == pytest.approx(rows[0].value / rows[3].value)
+    assert rows[5].value == pytest.approx(rows[2].value / rows[3].value)
