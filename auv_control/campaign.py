@@ -21,7 +21,8 @@ This module is ROS-free except where a bag is written: then the worker imports
 
 from __future__ import annotations
 
-from concurrent.futures import as_completed, ProcessPoolExecutor
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import asdict, dataclass, field
 import math
 import os
@@ -522,7 +523,11 @@ def execute(runs: Sequence[RunSpec], workers: Optional[int] = None,
     Run every run and return the rows in run order.
 
     ``workers`` local processes (default: the cores), or the Dask cluster whose scheduler
-    is at ``dask_address``. A worker that dies fails only its runs (diverged, reason given).
+    is at ``dask_address``. When a local worker dies (killed, out of memory), the pool
+    breaks: the runs that were running are run again one by one, each in a pool of its
+    own, where the one that kills its worker again fails (diverged, reason given); the
+    runs that had not started go to a new pool. Dask retries lost runs itself; what
+    still fails there fails only that run.
     """
     if dask_address:
         return _execute_dask(runs, dask_address, progress)
@@ -536,21 +541,51 @@ def execute(runs: Sequence[RunSpec], workers: Optional[int] = None,
             if progress:
                 progress(len(rows), len(runs))
         return [rows[r.index] for r in runs]
+    todo = list(runs)
+    while todo:  # a new pool for the runs a dead worker took with it
+        suspects, innocent = _pool_round(todo, n, rows, progress, len(runs))
+        for run in suspects:  # each alone: the run that kills its worker fails
+            _pool_round([run], 1, rows, progress, len(runs), isolated=True)
+        todo = innocent
+    return [rows[r.index] for r in runs]
+
+
+def _pool_round(todo: Sequence[RunSpec], n: int, rows: Dict[int, RunRow], progress: Progress,
+                total: int, isolated: bool = False) -> Tuple[List[RunSpec], List[RunSpec]]:
+    """
+    Run ``todo`` in one pool of ``n`` workers; fill ``rows``.
+
+    Return the runs a broken pool did not finish: (those that were running, the others).
+    In an ``isolated`` pool (one run) a broken pool fails the run.
+    """
+    suspects: List[RunSpec] = []
+    innocent: List[RunSpec] = []
     with ProcessPoolExecutor(max_workers=n) as pool:
-        futures = {pool.submit(run_one, run): run for run in runs}
+        futures = {pool.submit(run_one, run): run for run in todo}
+        pending = set(futures)
         try:
-            for fut in as_completed(futures):
-                run = futures[fut]
-                try:
-                    rows[run.index] = fut.result()
-                except Exception as exc:  # noqa: B902 - a dead worker fails its run only
-                    rows[run.index] = _failed_row(run, exc)
-                if progress:
-                    progress(len(rows), len(runs))
+            while pending:
+                running = {f for f in pending if f.running()}
+                done, pending = wait(pending, timeout=0.2, return_when=FIRST_COMPLETED)
+                for fut in sorted(done, key=lambda f: futures[f].index):
+                    run = futures[fut]
+                    try:
+                        rows[run.index] = fut.result()
+                    except BrokenProcessPool as exc:
+                        if isolated:
+                            rows[run.index] = _failed_row(run, exc)
+                        else:
+                            (suspects if fut in running else innocent).append(run)
+                    except Exception as exc:  # noqa: B902 - fails this run only
+                        rows[run.index] = _failed_row(run, exc)
+                    if progress:
+                        progress(len(rows), total)
         except BaseException:
             pool.shutdown(wait=False, cancel_futures=True)
             raise
-    return [rows[r.index] for r in runs]
+    if innocent and not suspects:  # the pool broke before any snapshot saw a run start
+        suspects, innocent = innocent[:n + 1], innocent[n + 1:]
+    return suspects, innocent
 
 
 def dask_missing_message() -> str:
@@ -655,26 +690,47 @@ def known_metrics(rows: Sequence[RunRow]) -> List[str]:
 
 
 def select_metrics(names: Sequence[str], rows: Sequence[RunRow]) -> List[str]:
-    """
-    Return the metric columns: ``names``, with ``all`` standing for every known metric.
-
-    Raises
-    ------
-    CampaignError
-        If a name is not a metric of the runs (unless no run finished: nothing to check).
-
-    """
+    """Return the metric columns: ``names``, with ``all`` standing for every known metric."""
     known = known_metrics(rows)
     out: List[str] = []
     for name in names:
         for m in (known if name == 'all' else [name]):
             if m not in out:
                 out.append(m)
-    unknown = [m for m in out if known and m not in known]
-    if unknown:
-        raise CampaignError(f'unknown metric(s) {", ".join(unknown)}; the runs have: '
-                            f'{", ".join(known)}')
     return out
+
+
+def check_metrics(p: 'Plan', probe_s: float = 1.0) -> None:
+    """
+    Check the requested metric names before the campaign runs.
+
+    Names other than the defaults and ``all`` are looked up in the metrics of a short
+    probe run (``probe_s``) of the first configuration of each plant model. A metric
+    that only some configurations have (e.g. surge) is fine: it is n/a for the others.
+
+    Raises
+    ------
+    CampaignError
+        If a name is none of the probe runs' metrics.
+
+    """
+    wanted = [m for m in p.spec.metrics if m != 'all' and m not in DEFAULT_METRICS]
+    if not wanted:
+        return
+    known: set = set()
+    models: set = set()
+    for run in p.runs:
+        model = run.config.model or run.label.split('/')[2]
+        if model in models:
+            continue
+        models.add(model)
+        probe = run_one(RunSpec(0, run.label, run.config, run.seed,
+                                min(probe_s, run.duration_s), 0.0))
+        known.update(probe.metrics)
+    unknown = [m for m in wanted if known and m not in known]
+    if unknown:
+        raise CampaignError(f'unknown metric(s) {", ".join(unknown)}; metrics: '
+                            f'{", ".join(sorted(known))}')
 
 
 @dataclass
@@ -764,6 +820,7 @@ def run_campaign(spec: CampaignSpec, workers: Optional[int] = None,
     if dask_address:
         _dask()  # fails with one line before anything runs when Dask is not installed
     p = plan(spec, bags_dir)
+    check_metrics(p)
     if bags_dir is not None:
         Path(bags_dir).mkdir(parents=True, exist_ok=True)
     n = 0 if dask_address else max(1, min(workers or os.cpu_count() or 1, len(p.runs)))

@@ -171,3 +171,25 @@ def test_rerun_differences_and_missing_metadata(tmp_path, capsys):
     assert len(err.strip().splitlines()) == 1
     status, _, err = _auv(capsys, 'rerun', tmp_path / 'missing')
     assert status == 2 and 'bag not found' in err
+
+
+def test_a_dead_worker_fails_only_its_run(monkeypatch):
+    import multiprocessing
+    import os
+
+    from auv_control import campaign
+    if multiprocessing.get_start_method() != 'fork':
+        pytest.skip('the patched run function reaches the workers only when they fork')
+    real = Configuration.params
+
+    def dying(self, seed):
+        if seed == 1:
+            os._exit(3)  # the worker process dies (as when it is killed)
+        return real(self, seed)
+
+    monkeypatch.setattr(Configuration, 'params', dying)
+    spec = CampaignSpec(seeds=[0, 1, 2, 3], duration_s=0.5, metrics=['depth.rmse_m'])
+    rows = campaign.execute(plan(spec, gate=False).runs, workers=2)
+    assert [r.seed for r in rows] == [0, 1, 2, 3]
+    assert [r.diverged for r in rows] == [False, True, False, False], [r.error for r in rows]
+    assert 'worker failed' in rows[1].error

@@ -98,6 +98,10 @@ def _spec(args: argparse.Namespace) -> Any:
     return spec
 
 
+def _n(count: int, word: str) -> str:
+    return f'{count} {word}' + ('' if count == 1 else 's')
+
+
 def fmt(value: float, digits: int = 4) -> str:
     """Return a number for the table (``n/a`` when not finite)."""
     if value is None or not math.isfinite(value):
@@ -159,13 +163,16 @@ def run_campaign_cmd(args: argparse.Namespace) -> int:
     diverged = sum(r.diverged for r in res.rows)
     where = f'Dask {args.dask}' if args.dask else f'{res.workers} local worker' + (
         's' if res.workers != 1 else '')
-    print(f'auv campaign {spec.name}: {len(res.rows)} runs ({n_cfg} configurations x '
-          f'{len(spec.seeds)} seeds) of {spec.duration_s:g} s on {where}, '
+    print(f'auv campaign {spec.name}: {len(res.rows)} runs ({_n(n_cfg, "configuration")} x '
+          f'{_n(len(spec.seeds), "seed")}) of {spec.duration_s:g} s on {where}, '
           f'{res.wall_time_s:.1f} s wall: {res.throughput:.1f} simulated s per wall s '
           f'({res.throughput / max(1, res.workers):.1f} per worker); {diverged} diverged')
     print(f'metrics over [{spec.skip_s:g} s, {spec.duration_s:g} s] of each run; mean ± '
           'sample std and p95 over the runs that did not diverge')
     print(summary_table(res))
+    absent = [m for m in spec.metrics if all(m not in r.metrics for r in res.rows)]
+    if absent:
+        print(f'no run has {", ".join(absent)} (n/a)')
     for r in res.rows:
         if r.diverged:
             print(f'diverged: {r.label} seed {r.seed}: {r.error}')
@@ -197,13 +204,14 @@ def run_rerun_cmd(args: argparse.Namespace) -> int:
           f'(mode {info.mode or "unknown"}, model {info.params["plant"].get("model")}, '
           f'seed {info.params["plant"].get("seed")}), into {res.bag_path}')
     total = sum(c.count_a for c in res.comparison)
+    topics = sum(1 for c in res.comparison if c.count_a or c.count_b)
     if res.identical:
-        print(f'identical: every message of the {len(res.comparison)} topics both bags '
-              f'have ({total} messages) is bit-identical to the original')
+        print(f'identical: every message of the {topics} topics both bags have '
+              f'({total} messages) is bit-identical to the original')
         return 0
     rows = [(c.topic, c.count_a, c.count_b, c.identical,
              f'{100.0 * c.identical / max(1, max(c.count_a, c.count_b)):.1f}')
-            for c in res.comparison]
+            for c in res.comparison if c.count_a or c.count_b]
     print('NOT identical to the original (expected for a bag of the real-time graph, whose '
           'timing the headless run does not reproduce):')
     print(table(('topic', 'original', 'rerun', 'identical', '%'), rows, 'lrrrr'))

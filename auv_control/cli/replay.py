@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 import math
 import os
+import signal
+import threading
 import time
 from typing import Any, Callable, Dict, List, Optional
 
@@ -86,10 +88,14 @@ def _through(args: argparse.Namespace) -> int:
           f'messages (recorded with {res.recorded_controller},{res.recorded_observer}); '
           f'{res.new_commands} new commands, {res.recorded_commands} recorded, '
           f'{res.matched} compared by stamp on {res.command_topic}')
+    shown = [a for a in res.axes if a.rms_recorded > 0 or a.rms_new > 0]
     rows = [(a.axis, _f(a.rms_diff), _f(a.max_diff), _f(a.correlation, 4),
-             _f(a.rms_recorded), _f(a.rms_new)) for a in res.axes]
+             _f(a.rms_recorded), _f(a.rms_new)) for a in shown]
+    zero = [a.axis for a in res.axes if a not in shown]
     print(table(('axis', 'RMS difference', 'max |difference|', 'correlation',
                  'RMS recorded', 'RMS new'), rows, 'lrrrrr'))
+    if zero:
+        print(f'zero in both: {", ".join(zero)}')
     print('commands identical to the recorded ones: '
           + ('yes, bit for bit' if res.identical else 'no'))
     if res.bag_path:
@@ -148,6 +154,9 @@ def _publish(args: argparse.Namespace) -> int:
     ctx = Context()
     rclpy.init(context=ctx, signal_handler_options=SignalHandlerOptions.NO)
     node = None
+    previous = None
+    if threading.current_thread() is threading.main_thread():  # SIGTERM stops it as Ctrl-C
+        previous = signal.signal(signal.SIGTERM, _interrupt)
     try:
         node = rclpy.create_node(f'auv_replay_{os.getpid()}', context=ctx)
         pubs: Dict[str, Any] = {}
@@ -171,6 +180,7 @@ def _publish(args: argparse.Namespace) -> int:
             print(f'auv replay: {len(names)} topics, {length_s - args.start_offset:.2f} s of '
                   f'recording at rate {args.rate:g}{looping}', flush=True)
         total = 0
+        clocks = 0
         loops = 0
         wall = 0.0
         late = 0.0
@@ -179,6 +189,7 @@ def _publish(args: argparse.Namespace) -> int:
                          lambda rec: pubs[rec.topic].publish(rec.data), args.rate, origin_ns,
                          clock_cb, lambda: not ctx.ok())
             total += stats.messages
+            clocks += stats.clock_messages
             wall += stats.wall_time_s
             late = max(late, stats.max_late_s)
             loops += 1
@@ -186,11 +197,18 @@ def _publish(args: argparse.Namespace) -> int:
                 break
         time.sleep(0.2)  # let reliable subscribers take the last messages
         lines: List[str] = [f'auv replay: {total} messages published in {wall:.2f} s'
+                            + (f' and {clocks} {clock_name}' if args.clock else '')
                             + (f' ({loops} loops)' if loops > 1 else '')
                             + f', worst lateness {1e3 * late:.1f} ms']
         print('\n'.join(lines))
     finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown(context=ctx)
     return 0
+
+
+def _interrupt(signum: int, frame: Any) -> None:
+    raise KeyboardInterrupt()
