@@ -193,3 +193,19 @@ def test_a_dead_worker_fails_only_its_run(monkeypatch):
     assert [r.seed for r in rows] == [0, 1, 2, 3]
     assert [r.diverged for r in rows] == [False, True, False, False], [r.error for r in rows]
     assert 'worker failed' in rows[1].error
+
+
+@pytest.mark.parametrize('command', ['campaign', 'rerun', 'replay'])
+def test_every_new_command_has_help(command, capsys):
+    with pytest.raises(SystemExit) as exc:
+        main([command, '--help'])
+    assert exc.value.code == 0
+    assert f'usage: auv {command}' in capsys.readouterr().out
+
+
+def test_json_to_stdout_keeps_stdout_parseable(capsys):
+    status, out, err = _auv(capsys, 'campaign', '--duration', '1', '--json', '-', '--quiet')
+    assert status == 0, err
+    data = json.loads(out)
+    assert data['summary'][0]['configuration'] == 'nlpid/nominal/leonard'
+    assert 'auv campaign campaign: 1 run (1 configuration x 1 seed)' in err

@@ -156,28 +156,29 @@ def run_campaign_cmd(args: argparse.Namespace) -> int:
     if args.dask is not None and args.workers is not None:
         raise CliError('--workers and --dask exclude each other (a Dask cluster has its '
                        'own workers)')
+    if args.json == '-' and args.csv == '-':
+        raise CliError('--json - and --csv - cannot both write to stdout')
     spec = _spec(args)
     res = run_campaign(spec, args.workers, args.dask, args.bags,
                        Progress('auv campaign', not args.quiet))
     n_cfg = len(res.plan.labels)
     diverged = sum(r.diverged for r in res.rows)
-    where = f'Dask {args.dask}' if args.dask else f'{res.workers} local worker' + (
-        's' if res.workers != 1 else '')
-    print(f'auv campaign {spec.name}: {len(res.rows)} runs ({_n(n_cfg, "configuration")} x '
-          f'{_n(len(spec.seeds), "seed")}) of {spec.duration_s:g} s on {where}, '
-          f'{res.wall_time_s:.1f} s wall: {res.throughput:.1f} simulated s per wall s '
-          f'({res.throughput / max(1, res.workers):.1f} per worker); {diverged} diverged')
-    print(f'metrics over [{spec.skip_s:g} s, {spec.duration_s:g} s] of each run; mean ± '
-          'sample std and p95 over the runs that did not diverge')
-    print(summary_table(res))
+    where = f'Dask {args.dask}' if args.dask else _n(res.workers, 'local worker')
+    lines = [f'auv campaign {spec.name}: {_n(len(res.rows), "run")} ({_n(n_cfg, "configuration")} '
+             f'x {_n(len(spec.seeds), "seed")}) of {spec.duration_s:g} s on {where}, '
+             f'{res.wall_time_s:.1f} s wall: {res.throughput:.1f} simulated s per wall s '
+             f'({res.throughput / max(1, res.workers):.1f} per worker); {diverged} diverged',
+             f'metrics over [{spec.skip_s:g} s, {spec.duration_s:g} s] of each run; mean ± '
+             'sample std and p95 over the runs that did not diverge',
+             summary_table(res)]
     absent = [m for m in spec.metrics if all(m not in r.metrics for r in res.rows)]
     if absent:
-        print(f'no run has {", ".join(absent)} (n/a)')
-    for r in res.rows:
-        if r.diverged:
-            print(f'diverged: {r.label} seed {r.seed}: {r.error}')
+        lines.append(f'no run has {", ".join(absent)} (n/a)')
+    lines += [f'diverged: {r.label} seed {r.seed}: {r.error}' for r in res.rows if r.diverged]
     if args.bags:
-        print(f'bags: {args.bags}')
+        lines.append(f'bags: {args.bags}')
+    # the table goes to stderr when stdout carries the JSON or CSV
+    print('\n'.join(lines), file=sys.stderr if '-' in (args.json, args.csv) else sys.stdout)
     if args.json:
         _write(args.json, json.dumps(res.to_dict(), indent=2) + '\n', 'JSON')
     if args.csv:
@@ -220,18 +221,35 @@ def run_rerun_cmd(args: argparse.Namespace) -> int:
 
 
 def metric_difference_lines(original: str, new: str) -> List[str]:
-    """Return the lines comparing both bags' tracking metrics (how much they differ)."""
-    from ..analysis.bag_metrics import analyze_bag
+    """Return the lines saying how much two runs differ: true trajectory and metrics."""
+    import numpy as np
+
+    from ..analysis.bag_metrics import analyze
+    from ..analysis.run_data import RunCollector
     from ..campaign import DEFAULT_METRICS
 
     try:
-        a = analyze_bag(original).metrics.flat()
-        b = analyze_bag(new).metrics.flat()
+        a, _ = RunCollector.from_bag(original)
+        b, _ = RunCollector.from_bag(new)
+        ma, mb = analyze(a).flat(), analyze(b).flat()
     except Exception as exc:  # noqa: B902 - the comparison is extra information
         return [f'(metrics not compared: {exc})']
-    rows = []
-    for key in DEFAULT_METRICS:
-        if key in a and key in b:
-            rows.append((key, fmt(a[key]), fmt(b[key]), fmt(b[key] - a[key], 3)))
-    return ['metrics, original vs rerun:',
-            table(('metric', 'original', 'rerun', 'difference'), rows, 'lrrr')]
+    lines = []
+    stamps = sorted(set(a.truth) & set(b.truth))
+    if stamps:
+        ta = np.array([a.truth[s] for s in stamps])
+        tb = np.array([b.truth[s] for s in stamps])
+        dz = tb[:, 0] - ta[:, 0]
+        dy = np.degrees(np.angle(np.exp(1j * (tb[:, 2] - ta[:, 2]))))
+        lines.append(f'true state over the {len(stamps)} stamps both have: depth differs by '
+                     f'RMS {fmt(float(np.sqrt(np.mean(dz ** 2))), 3)} m (max '
+                     f'{fmt(float(np.max(np.abs(dz))), 3)} m), yaw by RMS '
+                     f'{fmt(float(np.sqrt(np.mean(dy ** 2))), 3)} deg (max '
+                     f'{fmt(float(np.max(np.abs(dy))), 3)} deg)')
+    else:
+        lines.append('the two runs share no true-state stamp (the trajectories are compared '
+                     'through their metrics only)')
+    rows = [(key, fmt(ma[key]), fmt(mb[key]), fmt(mb[key] - ma[key], 3))
+            for key in DEFAULT_METRICS if key in ma and key in mb]
+    return lines + ['metrics, original vs rerun:',
+                    table(('metric', 'original', 'rerun', 'difference'), rows, 'lrrr')]
