@@ -56,7 +56,7 @@ from .trajectory import mission_from_params
 
 Params = Mapping[str, Mapping[str, Any]]
 #: Bytes of Wiener increments drawn per block (all runs of a chunk, several ticks).
-_DRAW_BLOCK_BYTES = 64 * 2 ** 20
+_DRAW_BLOCK_BYTES = 16 * 2 ** 20
 #: Runs per tile of the transposition of a block of increments.
 _TILE_RUNS = 64
 

@@ -64,12 +64,16 @@ def test_batch_equals_scalar_run_by_run(law):
     ('plant:scheme:=milstein', 'plant:internal_step_s:=0.004'),
     ('plant:noise:=false', 'plant:disturbance.force_z_n:=3.0',
      'plant:disturbance.torque_z_nm:=0.4'),
-    ('plant:scenario:=parametric', 'controller:nlpid.depth.integral_limit:=0.05'),
+    ('plant:scenario:=parametric', 'controller:nlpid.depth.integral_limit:=0.05',
+     'controller:limits.max_force_n:=20.0', 'controller:limits.max_torque_nm:=2.0'),
 ])
 def test_batch_equals_scalar_other_configurations(overrides):
     params = _params(*overrides)
     batch = run_batch(params, SEEDS[:2], 2.0, record=True)
     _assert_runs_equal(batch, SEEDS[:2], params, 2.0)
+    if 'controller:limits.max_force_n:=20.0' in overrides:  # saturated: anti-windup holds
+        assert np.sum(np.abs(batch.command[:, 0]) == 20.0) > 10
+        assert np.sum(np.abs(batch.command[:, 1]) == 2.0) > 10
 
 
 def test_batch_equals_scalar_with_payload():
