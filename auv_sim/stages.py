@@ -42,6 +42,10 @@ PLANT_PARAMS: Tuple[ParamSpec, ...] = (
     ParamSpec('lockstep.enabled', False, 'simulated time: publish /clock and tick only when the '
               'command of the previous tick has arrived (or lockstep.timeout_s passed) [-]',
               read_only=True),
+    ParamSpec('lockstep.clock_period_ticks', 5, 'lockstep: publish /clock every this many ticks; '
+              'ROS time of the other nodes then advances in steps of this many periods '
+              '(message stamps stay exact) and each /clock costs every node a callback [-]',
+              1, 1000, read_only=True),
     ParamSpec('lockstep.timeout_s', 2.0, 'wall time to wait for a command before ticking '
               'anyway (counted as a lockstep timeout) [s]', 0.001, 3600.0, read_only=True),
     ParamSpec('stop_after_s', 0.0, 'simulated seconds after which the plant stops ticking '

@@ -269,6 +269,7 @@ plant:
       yaw_deg: 0.0
     lockstep:
       enabled: false
+      clock_period_ticks: 5
       timeout_s: 2.0
     stop_after_s: 0.0
     start:

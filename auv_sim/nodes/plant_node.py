@@ -24,7 +24,9 @@ class PlantNode(StageNode):
     instead of being lost. More than ``MAX_CATCH_UP`` missed ticks (the clock jumped, the
     process was stopped) resynchronize the grid, counted in the diagnostics.
 
-    Lockstep (``lockstep``): simulated time starts at 0 and is published on ``/clock``;
+    Lockstep (``lockstep``): simulated time starts at 0 and is published on ``/clock``
+    every ``lockstep.clock_period_ticks`` ticks (each /clock message costs every node a
+    callback; data stamps are exact regardless);
     the plant advances one period only when the command stamped with the previous tick
     has arrived (or ``lockstep.timeout_s`` of wall time passed, counted as a lockstep
     timeout), so the run is deterministic and as fast as the graph can go. With
@@ -52,6 +54,7 @@ class PlantNode(StageNode):
             self._clock_pub = self.create_publisher(message_class(topic('clock').msg_type),
                                                     topic('clock').name, topic_qos('clock'))
             self._sim_ns = 0
+            self._clock_every = int(p['lockstep.clock_period_ticks'])
             self._awaiting = -1
             self._last_tick_wall = time.monotonic()
             self.create_timer(0.005, self._lockstep_poll)
@@ -106,7 +109,8 @@ class PlantNode(StageNode):
             self._finish()
             return
         stamp = self._sim_ns
-        self._clock_pub.publish(convert.clock_msg(stamp))
+        if self.stage.ticks % self._clock_every == 0:
+            self._clock_pub.publish(convert.clock_msg(stamp))
         self._awaiting = stamp
         self._last_tick_wall = time.monotonic()
         self._sim_ns += self._period_ns
