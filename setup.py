@@ -27,6 +27,8 @@ setup(
         ('share/ament_index/resource_index/packages', ['resource/' + PACKAGE]),
         (os.path.join('share', PACKAGE), ['package.xml']),
         (os.path.join('share', PACKAGE, 'config'), sorted(glob('config/*.yaml'))),
+        (os.path.join('share', PACKAGE, 'config', 'campaigns'),
+         sorted(glob('config/campaigns/*.yaml'))),
         (os.path.join('share', PACKAGE, 'launch'), sorted(glob('launch/*.launch.py'))),
     ],
     package_data={'auv_control': ['py.typed'], 'auv_sim': ['py.typed'],

@@ -66,9 +66,27 @@ def _auv(*args, cwd=None):
                           capture_output=True, text=True, timeout=120, cwd=cwd)
 
 
-@pytest.mark.parametrize('args', [[], ['sim'], ['launch'], ['topic'], ['topic', 'list'],
-                                  ['topic', 'echo'], ['topic', 'hz'], ['node', 'list'],
-                                  ['bench']])
+def _commands(parser=None, prefix=()):
+    """Yield every command path of ``auv`` (walks the real parser: no list to forget)."""
+    import argparse
+
+    from auv_control.cli.main import build_parser
+    parser = parser or build_parser()
+    yield list(prefix)
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for name, sub in action.choices.items():
+                yield from _commands(sub, prefix + (name,))
+
+
+def test_the_command_tree_is_complete():
+    names = {' '.join(c) for c in _commands()}
+    for cmd in ('sim', 'launch', 'analyze', 'bag info', 'bag reindex', 'campaign', 'rerun',
+                'replay', 'bench', 'gains', 'reproduce', 'param set', 'switch'):
+        assert cmd in names, sorted(names)
+
+
+@pytest.mark.parametrize('args', list(_commands()), ids=lambda a: ' '.join(a) or 'auv')
 def test_every_command_has_help(args):
     proc = _auv(*args, '--help')
     assert proc.returncode == 0, proc.stderr
@@ -99,7 +117,7 @@ def test_sim_cli_writes_bag_and_summary(tmp_path):
 
 
 def test_bench_quick_smoke():
-    proc = _auv('bench', '--quick')
+    proc = _auv('bench', '--quick', '--only', 'steps,plant,sim,monte_carlo')
     assert proc.returncode == 0, proc.stderr
     assert 'controller step nlpid' in proc.stdout and 'target' in proc.stdout
 

@@ -10,7 +10,7 @@ Crash safety: :meth:`BagWriter.flush` closes the current chunk and flushes the f
 the recorder calls it at least once a second (``flush_period_s``), so a killed recorder
 leaves a file readable up to its last chunk, losing at most that period. The summary
 and ``metadata.yaml`` are written by :meth:`BagWriter.close`; a bag whose recorder was
-killed has neither (rebuilding them, ``auv bag reindex``, is planned: issue 6).
+killed has neither, and ``auv bag reindex`` rebuilds them (:mod:`auv_control.bag.reindex`).
 """
 
 from __future__ import annotations
@@ -166,6 +166,31 @@ class BagWriter:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def update_custom_data(path: str | os.PathLike, values: Mapping[str, str]) -> None:
+    """
+    Merge ``values`` into the ``custom_data`` of a finished bag's ``metadata.yaml``.
+
+    Raises
+    ------
+    BagError
+        If the bag has no readable ``metadata.yaml``.
+
+    """
+    meta = Path(path) / 'metadata.yaml'
+    try:
+        with open(meta, encoding='utf-8') as fh:
+            doc = yaml.safe_load(fh)
+        info = doc['rosbag2_bagfile_information']
+    except (OSError, yaml.YAMLError, KeyError, TypeError) as exc:
+        raise BagError(f'cannot update {meta}: {exc}') from None
+    info['custom_data'] = {**(info.get('custom_data') or {}),
+                           **{str(k): str(v) for k, v in values.items()}}
+    tmp = meta.with_suffix('.yaml.tmp')
+    with open(tmp, 'w', encoding='utf-8') as fh:
+        yaml.safe_dump(doc, fh, sort_keys=False)
+    os.replace(tmp, meta)
 
 
 def write_metadata(path: Path, files: list, topics: list, min_ns: int, max_ns: int,

@@ -4,20 +4,22 @@
 Figures are measured on this machine when the command runs (median of repeats, with the
 spread); nothing here is asserted in the test suite, which only smoke-runs ``--quick``.
 Each benchmark is a function returning :class:`Figure` rows; later work adds functions to
-:data:`BENCHMARKS`.
+:data:`BENCHMARKS` (``auv bench --only GROUP`` runs some of them).
 """
 
 from __future__ import annotations
 
 import argparse
 from dataclasses import asdict, dataclass
+import importlib
 import json
+import re
 import statistics
 import tempfile
 import time
-from typing import Any, Callable, List, Optional
+from typing import Any, Callable, Dict, List, Optional, Union
 
-from .common import guarded, Progress, table
+from .common import CliError, guarded, Progress, table
 
 
 @dataclass
@@ -138,7 +140,7 @@ def _launch(args: List[str], domain: int) -> Any:
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
     return subprocess.Popen([sys.executable, '-m', 'auv_control.cli.main', 'launch',
                              '--domain-id', str(domain), '--no-summary', *args],
-                            stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                             env=env), env
 
 
@@ -152,17 +154,18 @@ def bench_graph(quick: bool) -> List[Figure]:
     rows = []
     sim_s = 10.0 if quick else 60.0
     with tempfile.TemporaryDirectory() as tmp:
+        # the plant reports its own speed: ticks from the first to the last, wall time
+        # between them (the start gate and shutdown are not part of the figure)
         proc, _ = _launch(['--lockstep', '--duration', str(sim_s), '--bag', f'{tmp}/ls'],
                           70 + os.getpid() % 20)
-        line, t0 = '', None
+        speed = float('nan')
         for line in proc.stdout:
-            if 'graph running' in line:
-                t0 = time.perf_counter()
-                break
+            found = re.search(r'\(([0-9.]+)x real time\)', line)
+            if found:
+                speed = float(found.group(1))
         proc.wait(sim_s * 30 + 60)
-        wall = time.perf_counter() - t0 if t0 else float('nan')
-    rows.append(Figure('lockstep graph, 6 processes (sim s per wall s, incl. start gate)',
-                       sim_s / wall, 'x', 20.0, True))
+    rows.append(Figure('lockstep graph, 6 processes on EventsExecutor (sim s per wall s)',
+                       speed, 'x', 20.0, True))
     with tempfile.TemporaryDirectory() as tmp:
         domain = 50 + os.getpid() % 20
         proc, env = _launch(['--duration', '60', '--bag', f'{tmp}/rt'], domain)
@@ -201,9 +204,23 @@ def bench_graph(quick: bool) -> List[Figure]:
     return rows
 
 
-#: Every benchmark, in the order of the table.
-BENCHMARKS: List[Callable[[bool], List[Figure]]] = [bench_steps, bench_plant_models,
-                                                    bench_closed_loop, bench_graph]
+#: Every benchmark group, in the order of the table: a function or ``'module:function'``
+#: (imported when the group runs).
+BENCHMARKS: Dict[str, Union[Callable[[bool], List[Figure]], str]] = {
+    'steps': bench_steps,
+    'plant': bench_plant_models,
+    'sim': bench_closed_loop,
+    'monte_carlo': 'auv_control.batch:bench_monte_carlo',
+    'campaign': 'auv_control.campaign:bench_campaign',
+    'lockstep': bench_graph,
+}
+
+
+def _resolve(bench: Union[Callable[[bool], List[Figure]], str]) -> Callable[[bool], List[Figure]]:
+    if callable(bench):
+        return bench
+    module, _, name = bench.partition(':')
+    return getattr(importlib.import_module(module), name)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -212,17 +229,24 @@ def register(sub: argparse._SubParsersAction) -> None:
                        description=__doc__.strip().split('\n\n')[0])
     p.add_argument('--quick', action='store_true', help='tiny sizes (a smoke run, not figures)')
     p.add_argument('--json', metavar='FILE', help='also write the figures as JSON')
+    p.add_argument('--only', metavar='GROUP[,GROUP]', default='',
+                   help='run only these groups: ' + ', '.join(BENCHMARKS))
     p.set_defaults(func=run)
 
 
 @guarded
 def run(args: argparse.Namespace) -> int:
     """Run ``auv bench``."""
+    groups = [g.strip() for g in args.only.split(',') if g.strip()] or list(BENCHMARKS)
+    unknown = [g for g in groups if g not in BENCHMARKS]
+    if unknown:
+        raise CliError(f'unknown benchmark group {", ".join(unknown)} (groups: '
+                       f'{", ".join(BENCHMARKS)})')
     rows: List[Figure] = []
     progress = Progress('auv bench')
-    for i, bench in enumerate(BENCHMARKS):
-        rows.extend(bench(args.quick))
-        progress(i + 1, len(BENCHMARKS))
+    for i, group in enumerate(groups):
+        rows.extend(_resolve(BENCHMARKS[group])(args.quick))
+        progress(i + 1, len(groups))
 
     def fmt(v: Optional[float]) -> str:
         return '-' if v is None else f'{v:.4g}'

@@ -175,8 +175,10 @@ def stop(procs: Dict[str, subprocess.Popen], order: Sequence[str], timeout_s: fl
 def run(args: argparse.Namespace) -> int:
     """Run ``auv launch``."""
     from ..bag.recording import default_bag_path
+    from ..bag.writer import update_custom_data
     from ..metrics import tracking_summary
-    from ..runner import GRAPH_NODES, resolve_graph, split_overrides, stability_gate
+    from ..runner import (GRAPH_NODES, resolve_graph, run_metadata, split_overrides,
+                          stability_gate)
 
     if not args.duration > 0:
         raise CliError(f'--duration must be > 0, got {args.duration}')
@@ -251,10 +253,17 @@ def run(args: argparse.Namespace) -> int:
               file=sys.stderr)
         status = 1
     if (bag / 'metadata.yaml').exists():
+        # the run's whole configuration, as auv sim stores it, so that auv rerun and
+        # auv replay --through can re-create the run from the bag
+        final = {node: {**values, **{k: v for k, v in overrides.get(node, {}).items()
+                                     if k in values}}
+                 for node, values in resolved.items()}
+        update_custom_data(bag, run_metadata(final, 'lockstep' if args.lockstep else 'launch'))
         print(f'bag: {bag}')
         if not args.no_summary:
             print('\n'.join(tracking_summary(bag, args.skip_summary_s).lines()))
     else:
-        print(f'auv launch: no finished bag at {bag}', file=sys.stderr)
+        print(f'auv launch: no finished bag at {bag} (if the recorder died, '
+              f'auv bag reindex {bag} recovers what it wrote)', file=sys.stderr)
         status = 1
     return status

@@ -109,6 +109,8 @@ class PlantNode(StageNode):
             self._finish()
             return
         stamp = self._sim_ns
+        if stamp == 0:
+            self._first_tick_wall = time.monotonic()
         if self.stage.ticks % self._clock_every == 0:
             self._clock_pub.publish(convert.clock_msg(stamp))
         self._awaiting = stamp
@@ -141,7 +143,15 @@ class PlantNode(StageNode):
         self.caught_up += max(0, due - 1)
 
     def _finish(self) -> None:
-        self.get_logger().info(f'stop_after_s reached after {self.stage.ticks} ticks')
+        ticks = self.stage.ticks
+        if self._lockstep and ticks > 1:
+            wall_s = time.monotonic() - self._first_tick_wall
+            sim_s = (ticks - 1) * self._period_ns * 1e-9
+            self.get_logger().info(f'stop_after_s reached after {ticks} ticks; lockstep: '
+                                   f'{sim_s:.2f} s simulated in {wall_s:.2f} s of wall time '
+                                   f'({sim_s / wall_s:.2f}x real time)')
+            return rclpy.try_shutdown(context=self.context)
+        self.get_logger().info(f'stop_after_s reached after {ticks} ticks')
         rclpy.try_shutdown(context=self.context)
 
     def _publish_diagnostics(self) -> None:
