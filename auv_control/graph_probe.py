@@ -305,8 +305,13 @@ class GraphRun:
 
     @property
     def window(self) -> Tuple[float, float]:
-        """Return the wall-time window of the figures: after the warm-up, to the end."""
-        return self.start_s + self.warmup_fraction * self.wall_s, self.end_s
+        """
+        Return the wall-time window of the figures.
+
+        From the end of the warm-up to 1 s before the end of the run (a node that is
+        exiting frees memory).
+        """
+        return self.start_s + self.warmup_fraction * self.wall_s, self.end_s - 1.0
 
     def cpu_percent(self, node: str) -> float:
         """Return a node's CPU use over :attr:`window`, % of one core."""
