@@ -11,13 +11,15 @@ from __future__ import annotations
 
 from dataclasses import fields as dataclass_fields
 import math
+from operator import attrgetter
 from typing import Any, Dict, List, Optional, Tuple
 
 from auv_msgs_py import convert
 from auv_msgs_py.params import ParameterError, ParamSpec
-from auv_msgs_py.samples import ObserverGain, ReferenceSample, VehicleState
-from auv_msgs_py.stage import Output, Stage, StampJoin
-from auv_msgs_py.topics import LOOP_PERIOD_NS
+from auv_msgs_py.samples import (ActuatorCommand, BodyWrench, ObserverGain,
+                                 ReferenceSample, VehicleState)
+from auv_msgs_py.stage import Output, Stage, StampJoin, VALIDATION_PARAMS
+from auv_msgs_py.topics import LOOP_PERIOD_NS, LOOP_PERIOD_S
 from auv_sim.models import plant_specs
 from auv_sim.sensors.pressure import depth_from_pressure
 
@@ -28,6 +30,69 @@ from .trajectory import mission_from_params, TRAJECTORIES
 OBSERVERS = tuple(spec.name for spec in observers.observer_specs())
 CONTROLLERS = tuple(spec.name for spec in laws.law_specs())
 VEHICLES = tuple(spec.name for spec in plant_specs())
+
+#: The watchdog of the observer and the controller (docs/safety.md).
+WATCHDOG_PARAMS: Tuple[ParamSpec, ...] = (
+    ParamSpec('watchdog.timeout_periods', 10, 'an input whose newest stamp is more than this '
+              'many periods older than the node clock is stale: the controller publishes '
+              'its failsafe command, the observer reports ERROR [periods]', 1, 100000),
+    ParamSpec('watchdog.period_s', LOOP_PERIOD_S, 'loop period the watchdog counts in and its '
+              'timer period (set it to 1/rate_hz of the plant when that differs) [s]',
+              1e-5, 10.0, read_only=True),
+)
+
+#: Observer divergence bounds, checked by the observer (ERROR) and the controller (failsafe).
+DIVERGENCE_PARAMS: Tuple[ParamSpec, ...] = (
+    ParamSpec('divergence.max_innovation_m', 10.0, 'observer diverged when |measured - '
+              'predicted depth| exceeds this [m]', 1e-6, 1e5),
+    ParamSpec('divergence.max_heave_mps', 50.0, 'observer diverged when |estimated heave '
+              'rate| exceeds this [m/s]', 1e-6, 100.0),
+    ParamSpec('divergence.max_gain_per_s', 1e4, 'observer diverged when its gain in use (H '
+              'or K = A B) exceeds this [1/s]', 1e-6, 1e9),
+    ParamSpec('divergence.max_dynamic_gain', 1e3, 'observer diverged when its dynamic gain B '
+              'exceeds this [-]', 1.0, 1e10),
+)
+
+#: The controller's failsafe and command guards (docs/safety.md).
+FAILSAFE_PARAMS: Tuple[ParamSpec, ...] = (
+    ParamSpec('failsafe.mode', 'zero', 'failsafe command: zero (all thrust and fins zero) or '
+              'surface (a small upward force; finned vehicles: zero) [-]',
+              choices=('zero', 'surface')),
+    ParamSpec('failsafe.surface_force_n', 5.0, 'upward heave force of the surface failsafe '
+              '(published as force.z = -this, NED) [N]', 0.0, 1e4),
+    ParamSpec('limits.max_force_rate_nps', 0.0, 'rate limit of every commanded force and of '
+              'the propeller thrust, 0 = off [N/s]', 0.0, 1e9),
+    ParamSpec('limits.max_torque_rate_nmps', 0.0, 'rate limit of every commanded torque, '
+              '0 = off [N m/s]', 0.0, 1e9),
+    ParamSpec('limits.max_fin_rate_degps', 0.0, 'rate limit of the commanded fin angles, '
+              '0 = off [deg/s]', 0.0, 1e9),
+)
+
+
+def divergence_reason(p: Dict[str, Any], heave_mps: float, gain: Optional[ObserverGain]
+                      ) -> Optional[str]:
+    """
+    Return why the observer has diverged, or None.
+
+    Diverged: the estimated heave rate, the innovation, the gain in use or the dynamic
+    gain is beyond its ``divergence.*`` bound, or not finite.
+    """
+    bound = p['divergence.max_heave_mps']
+    if not abs(heave_mps) <= bound:
+        return f'estimated heave rate {heave_mps:.4g} m/s beyond {bound:g} m/s'
+    if gain is None:
+        return None
+    bound = p['divergence.max_innovation_m']
+    if not abs(gain.innovation_m) <= bound:
+        return f'innovation {gain.innovation_m:.4g} m beyond {bound:g} m'
+    bound = p['divergence.max_gain_per_s']
+    if not gain.gain_per_s <= bound:
+        return f'gain {gain.gain_per_s:.4g} 1/s beyond {bound:g} 1/s'
+    bound = p['divergence.max_dynamic_gain']
+    if not gain.dynamic_gain <= bound:
+        return f'dynamic gain {gain.dynamic_gain:.4g} beyond {bound:g}'
+    return None
+
 
 OBSERVER_PARAMS: Tuple[ParamSpec, ...] = (
     ParamSpec('observer', 'high_gain', 'observer law [-]', choices=OBSERVERS),
@@ -47,7 +112,8 @@ OBSERVER_PARAMS: Tuple[ParamSpec, ...] = (
               'pressure to depth [Pa]', 5e4, 1.5e5),
     ParamSpec('pressure.water_density_kgpm3', 1000.0, 'water density used to convert '
               'pressure to depth [kg/m^3]', 900.0, 1100.0),
-) + laws.nominal_specs(('heave_inertia_kg', 'heave_damping_lin_nspm', 'net_buoyancy_n'))
+) + laws.nominal_specs(('heave_inertia_kg', 'heave_damping_lin_nspm', 'net_buoyancy_n')) + (
+    WATCHDOG_PARAMS + DIVERGENCE_PARAMS + VALIDATION_PARAMS)
 
 CONTROLLER_PARAMS: Tuple[ParamSpec, ...] = (
     ParamSpec('controller', 'nlpid', 'control law [-]', choices=CONTROLLERS),
@@ -57,8 +123,9 @@ CONTROLLER_PARAMS: Tuple[ParamSpec, ...] = (
               'finds the configuration unstable at the loop rate [-]', read_only=True),
     ParamSpec('switch.blend_steps', 25, 'control steps over which the command is blended '
               'from the old law to the new one at a switch (1 = no blend) [-]', 1, 10000),
-) + laws.LIMIT_PARAMS + laws.nominal_specs() + tuple(
-    p for spec in laws.law_specs() for p in spec.params)
+) + laws.LIMIT_PARAMS + FAILSAFE_PARAMS + WATCHDOG_PARAMS + DIVERGENCE_PARAMS + (
+    VALIDATION_PARAMS + laws.nominal_specs() + tuple(
+        p for spec in laws.law_specs() for p in spec.params))
 
 REFERENCE_PARAMS: Tuple[ParamSpec, ...] = (
     ParamSpec('trajectory', 'paper002', 'reference trajectory [-]', choices=TRAJECTORIES),
@@ -71,7 +138,7 @@ REFERENCE_PARAMS: Tuple[ParamSpec, ...] = (
     ParamSpec('sine.amplitude_m', 1.0, 'depth amplitude of the sine trajectory [m]', 0.0, 1e3),
     ParamSpec('sine.omega_radps', 1.0, 'angular frequency of the sine trajectory [rad/s]',
               0.0, 1e3),
-)
+) + VALIDATION_PARAMS
 
 
 class ObserverStage(Stage):
@@ -81,13 +148,19 @@ class ObserverStage(Stage):
     Each estimate answers the depth and IMU samples of one stamp (and the DVL sample when
     ``use_velocity``, and the reference when the observer needs it, e.g. paper 000's
     dynamic gain), joined by :class:`~auv_msgs_py.stage.StampJoin`.
+
+    Safety (docs/safety.md): every input is validated first; the watchdog (:meth:`watch`,
+    armed by the first estimate) raises ERROR ``stale`` when a joined input is older than
+    ``watchdog.timeout_periods`` periods and WARN ``command`` when the command is; each
+    estimate is checked against the ``divergence.*`` bounds (ERROR ``divergence``), and a
+    non-finite observer state is re-initialized at the measurement.
     """
 
     NODE = 'observer'
     SPECS = OBSERVER_PARAMS
     INPUTS = {'pressure': 'on_pressure', 'imu': 'on_imu', 'wrench': 'on_wrench',
               'reference': 'on_reference', 'velocity': 'on_velocity'}
-    OUTPUTS = ('estimate', 'observer_gain')
+    OUTPUTS = ('estimate', 'observer_gain', 'events')
 
     def configure(self) -> None:
         """Build the observer; it keeps its estimate across gain and observer changes."""
@@ -115,9 +188,15 @@ class ObserverStage(Stage):
             self.force_z_n = 0.0
             self.last_stamp_ns = -1
             self.updates = 0
+            self.arm_ns = -1
+            self.resets = 0
+        self.timeout_ns = int(round(p['watchdog.timeout_periods'] * p['watchdog.period_s']
+                                    * 1e9))
 
     def on_reference(self, msg: Any) -> List[Output]:
         """Keep the reference depth by stamp; joined when the observer needs it."""
+        if self.accept('reference', msg) < 0:
+            return []
         stamp, ref = convert.reference_from_trajectory(msg)
         self.refs[stamp] = ref.depth_m
         if len(self.refs) > 8:
@@ -128,7 +207,7 @@ class ObserverStage(Stage):
 
     def on_velocity(self, msg: Any) -> List[Output]:
         """Store a DVL sample (joined by stamp when ``use_velocity``, else ignored)."""
-        if not self.params['use_velocity']:
+        if self.accept('velocity', msg) < 0 or not self.params['use_velocity']:
             return []
         stamp, vel = convert.velocity_from_twist(msg)
         return self._update(self.join.add('velocity', stamp, vel))
@@ -141,6 +220,8 @@ class ObserverStage(Stage):
 
     def on_wrench(self, msg: Any) -> List[Output]:
         """Store a heave force command (the input of eq. (12)) by the stamp it answers."""
+        if self.accept('wrench', msg) < 0:
+            return []
         stamp, cmd = convert.command_from_wrench(msg)
         if math.isfinite(cmd.force_z_n):
             self.commands[stamp] = cmd.force_z_n
@@ -169,11 +250,15 @@ class ObserverStage(Stage):
 
     def on_pressure(self, msg: Any) -> List[Output]:
         """Store a depth sample; run for every stamp whose IMU sample is there too."""
+        if self.accept('pressure', msg) < 0:
+            return []
         stamp, sample = convert.sample_from_fluid_pressure(msg)
         return self._update(self.join.add('pressure', stamp, sample))
 
     def on_imu(self, msg: Any) -> List[Output]:
         """Store an IMU sample; run for every stamp whose depth sample is there too."""
+        if self.accept('imu', msg) < 0:
+            return []
         stamp, sample = convert.sample_from_imu(msg)
         return self._update(self.join.add('imu', stamp, sample))
 
@@ -195,8 +280,17 @@ class ObserverStage(Stage):
         else:  # (uninitialized: the update starts at the measurement; dt is not used)
             dt_ns = sp - self.last_stamp_ns if self.last_stamp_ns >= 0 else LOOP_PERIOD_NS
             z, w = self.obs.update(depth, self._held_force(), dt_ns, self._ref_depth(sp))
+        if not (math.isfinite(z) and math.isfinite(w)):  # never publish a poisoned state
+            self.health.raise_('divergence', convert.ERROR, f'observer state not finite '
+                               f'(depth {z}, heave {w}); re-initialized at the measurement')
+            self.obs.reset(depth)
+            self.resets += 1
+            z, w = self.obs.x1, self.obs.x2
         self.last_stamp_ns = sp
         self.updates += 1
+        self.loop.add(sp)
+        if self.arm_ns < 0:
+            self.arm_ns = self.guard.now_ns(sp)
         est = VehicleState(depth_m=z, heave_mps=w, roll_rad=imu.roll_rad, pitch_rad=imu.pitch_rad,
                            surge_mps=vel.surge_mps if vel is not None else 0.0,
                            sway_mps=vel.sway_mps if vel is not None else 0.0,
@@ -204,19 +298,79 @@ class ObserverStage(Stage):
                            pitch_rate_radps=imu.pitch_rate_radps,
                            yaw_rate_radps=imu.yaw_rate_radps)
         gain = ObserverGain(self.obs.gain_per_s, self.obs.dynamic_gain, self.obs.innovation_m)
-        return [('estimate', convert.odometry_from_state(est, sp, 'estimate')),
-                ('observer_gain', convert.vector3_from_gain(gain, sp))]
+        reason = divergence_reason(p, w, gain)
+        if reason is not None:
+            self.health.raise_('divergence', convert.ERROR, f'observer diverged: {reason}')
+        elif 'divergence' in self.health.active:
+            self.health.clear('divergence', 'observer back within its divergence bounds')
+        out = self.flush_events(sp) if self.events else []
+        out.append(('estimate', convert.odometry_from_state(est, sp, 'estimate')))
+        out.append(('observer_gain', convert.vector3_from_gain(gain, sp)))
+        return out
+
+    def watch(self, now_ns: int) -> List[Output]:
+        """
+        Watchdog: ERROR ``stale`` while a joined input is too old, WARN ``command``.
+
+        Armed by the first estimate. An input is stale when ``now_ns`` minus its newest
+        accepted stamp exceeds ``watchdog.timeout_periods`` periods; the condition clears
+        when every joined input is fresh again.
+        """
+        if self.arm_ns < 0:
+            return []
+        last = self.guard.last_seen_ns
+        stale = [(k, now_ns - max(last[k], self.arm_ns)) for k in self.join.inputs
+                 if now_ns - max(last[k], self.arm_ns) > self.timeout_ns]
+        if stale:
+            self.health.raise_('stale', convert.ERROR, 'no estimate: input ' + ', '.join(
+                f'{k} stale ({age * 1e-9:.3f} s > {self.timeout_ns * 1e-9:.3f} s)'
+                for k, age in stale), inputs=' '.join(k for k, _ in stale))
+        else:
+            self.health.clear('stale', 'inputs fresh again, estimating')
+        cmd = last['wrench']
+        if cmd >= 0 and now_ns - cmd > self.timeout_ns:
+            self.health.raise_('command', convert.WARN, f'command stale '
+                               f'({(now_ns - cmd) * 1e-9:.3f} s): model input held at '
+                               f'{self.force_z_n:.4g} N')
+        else:
+            self.health.clear('command', 'command fresh again')
+        return []
 
     def diagnostics(self, stamp_ns: int) -> List[Any]:
-        """Return the observer's status."""
-        return [convert.diagnostic_status('observer', convert.OK, self.params['observer'],
-                                          values={'updates': self.updates,
-                                                  'gain_per_s': self.obs.gain_per_s,
-                                                  'unpaired_samples': self.join.dropped})]
+        """Return the observer's status (health, gain, counters, input ages)."""
+        return [self.status('observer', self.params['observer'], stamp_ns, {
+            'observer': self.params['observer'], 'updates': self.updates,
+            'gain_per_s': self.obs.gain_per_s, 'dynamic_gain': self.obs.dynamic_gain,
+            'innovation_m': f'{self.obs.innovation_m:.4g}',
+            'unpaired_samples': self.join.dropped, 'resets': self.resets,
+            'watchdog_armed': self.arm_ns >= 0})]
+
+
+class _Hold:
+    """A constant law: the failsafe command, blended out when the real law resumes."""
+
+    def __init__(self, command: Any) -> None:
+        self.command = command
+
+    def step(self, est: Any, ref: Any, dt_s: float, gain: Any = None) -> Any:
+        """Return the held command."""
+        return self.command
 
 
 class ControllerStage(Stage):
-    """Runs the selected law once per estimate whose reference of the same stamp arrived."""
+    """
+    Runs the selected law once per estimate whose reference of the same stamp arrived.
+
+    Safety (docs/safety.md): inputs are validated first; every command passes the
+    guards (:meth:`_guarded`: non-finite -> failsafe, saturation, optional rate limit);
+    the watchdog (:meth:`watch`, armed by the first step) publishes the failsafe command
+    at each timer call while an input is older than ``watchdog.timeout_periods``
+    periods, and an observer beyond its ``divergence.*`` bounds gets the failsafe
+    instead of the law. The law is not stepped during a failsafe (its integrators
+    hold); when fresh, sane data return it resumes with no integration over the gap and
+    its command is blended from the failsafe command over ``switch.blend_steps`` steps,
+    the machinery of a law switch.
+    """
 
     NODE = 'controller'
     SPECS = CONTROLLER_PARAMS
@@ -249,13 +403,43 @@ class ControllerStage(Stage):
             self.steps = 0
             self.last: Optional[Tuple[VehicleState, ReferenceSample, Any]] = None
             self.blend: Optional[Tuple[Any, int, int]] = None
-            self.events: List[Any] = []
             self.switches = 0
+            self.arm_ns = -1
+            self.failsafe: Optional[str] = None  # kind of the active failsafe
+            self.failsafes = self.failsafe_commands = 0
+            self.resume = False
+            self.published: Optional[Tuple[int, Any]] = None  # (stamp, command) last sent
+            self.saturated_steps = self.rate_limited_steps = 0
         if old is not None and old_name == self.spec.name:
             self.law.state = old.state
         elif old is not None and self.last is not None:
             self._switch(old, old_name)
         self.law_name = self.spec.name
+        self._configure_guards()
+
+    def _configure_guards(self) -> None:
+        p = self.params
+        self.timeout_ns = int(round(p['watchdog.timeout_periods'] * p['watchdog.period_s']
+                                    * 1e9))
+        self.period_s = float(p['watchdog.period_s'])
+        self.needed = ('estimate', 'reference') + (
+            ('observer_gain',) if self.spec.needs_gain else ())
+        f, t = p['limits.max_force_n'], p['limits.max_torque_nm']
+        fr, tr = p['limits.max_force_rate_nps'], p['limits.max_torque_rate_nmps']
+        if self.spec.command == 'actuators':
+            fin = math.radians(p['remus_nominal.max_fin_angle_deg'])
+            fin_rate = math.radians(p['limits.max_fin_rate_degps'])
+            thrust = p['remus_nominal.max_thrust_n']
+            self.bounds: Tuple[Tuple[float, float], ...] = (
+                (fin, fin_rate), (fin, fin_rate), (thrust, fr))
+            self.failsafe_command: Any = ActuatorCommand()
+            self.command_type: Any = ActuatorCommand
+        else:
+            self.bounds = ((f, fr), (f, fr), (f, fr), (t, tr), (t, tr), (t, tr))
+            self.failsafe_command = (BodyWrench(force_z_n=-p['failsafe.surface_force_n'])
+                                     if p['failsafe.mode'] == 'surface' else BodyWrench())
+            self.command_type = BodyWrench
+        self.rate_limited = any(r > 0.0 for _, r in self.bounds)
 
     def _switch(self, old: Any, old_name: str) -> None:
         est, ref, cmd = self.last  # type: ignore[misc]
@@ -282,6 +466,8 @@ class ControllerStage(Stage):
 
     def on_gain(self, msg: Any) -> List[Output]:
         """Keep the observer's gain by stamp (used by the output-feedback laws)."""
+        if self.accept('observer_gain', msg) < 0:
+            return []
         stamp, gain = convert.gain_from_vector3(msg)
         self.gains[stamp] = gain
         if len(self.gains) > 8:
@@ -290,10 +476,14 @@ class ControllerStage(Stage):
 
     def on_estimate(self, msg: Any) -> List[Output]:
         """Store an estimate; step for every stamp whose reference is there too."""
+        if self.accept('estimate', msg) < 0:
+            return []
         return self._step(self.join.add('estimate', *convert.state_from_odometry(msg)))
 
     def on_reference(self, msg: Any) -> List[Output]:
         """Store a reference; step for every stamp whose estimate is there too."""
+        if self.accept('reference', msg) < 0:
+            return []
         return self._step(self.join.add('reference', *convert.reference_from_trajectory(msg)))
 
     def _step(self, ready: List[Tuple[int, Dict[str, Any]]]) -> List[Output]:
@@ -308,10 +498,47 @@ class ControllerStage(Stage):
         older = [s for s in self.gains if s <= stamp]
         return self.gains[max(older)] if older else None
 
+    def _stale(self, now_ns: int) -> List[Tuple[str, int]]:
+        """Return ``(input, age ns)`` of the needed inputs older than the timeout."""
+        last = self.guard.last_seen_ns
+        ages = ((k, now_ns - max(last[k], self.arm_ns)) for k in self.needed)
+        return [(k, age) for k, age in ages if age > self.timeout_ns]
+
+    def _enter_failsafe(self, kind: str, reason: str) -> None:
+        if self.failsafe is None:
+            self.failsafes += 1
+        self.failsafe = kind
+        self.health.raise_('failsafe', convert.ERROR,
+                           f'FAILSAFE ({self.params["failsafe.mode"]}): {reason}', kind=kind)
+
+    def _leave_failsafe(self) -> None:
+        """Resume the law: no integration over the gap, blend from the failsafe command."""
+        steps = int(self.params['switch.blend_steps'])
+        held = self.published[1] if self.published is not None else self.failsafe_command
+        self.blend = (_Hold(held), steps, steps) if steps > 1 else None
+        self.failsafe = None
+        self.resume = True
+        self.health.clear('failsafe', f'recovered: law {self.spec.name} resumes, blended '
+                          f'from the failsafe command over {steps} steps', blend_steps=steps)
+
     def _command(self, stamp: int, est: VehicleState, ref: ReferenceSample) -> List[Output]:
-        # the first step has no previous sample: nothing to integrate over
-        dt_s = (stamp - self.last_stamp_ns) * 1e-9 if self.last_stamp_ns >= 0 else 0.0
+        if self.arm_ns < 0:
+            self.arm_ns = self.guard.now_ns(stamp)
+        self.loop.add(stamp)
         gain = self._gain(stamp)
+        reason = divergence_reason(self.params, est.heave_mps, gain)
+        if reason is not None:
+            self._enter_failsafe('divergence', f'observer diverged: {reason}')
+            return self._failsafe(stamp)
+        if self.failsafe is not None:
+            stale = self._stale(self.guard.now_ns(stamp))
+            if stale:  # e.g. the estimate is back but the observer gain is not
+                return self._failsafe(stamp)
+            self._leave_failsafe()
+        # the first step, and the first after a failsafe, have nothing to integrate over
+        dt_s = (stamp - self.last_stamp_ns) * 1e-9 if self.last_stamp_ns >= 0 \
+            and not self.resume else 0.0
+        self.resume = False
         cmd = self.law.step(est, ref, dt_s, gain)
         if self.blend is not None:  # old law keeps running; weight moves to the new one
             old, left, total = self.blend
@@ -320,32 +547,124 @@ class ControllerStage(Stage):
             cmd = type(cmd)(*((1.0 - w) * a + w * b for a, b in zip(_fields(old_cmd),
                                                                     _fields(cmd))))
             self.blend = (old, left - 1, total) if left > 1 else None
-        self.last = (est, ref, cmd)
         self.last_stamp_ns = stamp
         self.steps += 1
-        out: List[Output] = []
-        if self.events:
-            out.append(('events', convert.diagnostic_array(stamp, self.events)))
-            self.events = []
+        guarded = self._guarded(cmd, stamp)
+        if guarded is None:  # a non-finite command: failsafe now, a fresh law next step
+            self._enter_failsafe('command', f'law {self.spec.name} returned a non-finite '
+                                 f'command {cmd}; law state reset')
+            self.law = self.spec.build(self.params)
+            self.blend = None
+            return self._failsafe(stamp)
+        self.last = (est, ref, guarded)
+        return self._publish(guarded, stamp)
+
+    def _failsafe(self, stamp: int) -> List[Output]:
+        self.failsafe_commands += 1
+        cmd = self._guarded(self.failsafe_command, stamp)
+        return self._publish(cmd, stamp)
+
+    def _guarded(self, cmd: Any, stamp: int) -> Optional[Any]:
+        """
+        Return ``cmd`` saturated and rate limited, or None if a value is not finite.
+
+        Saturation: ``limits.max_force_n`` / ``limits.max_torque_nm`` (wrench) or the
+        fin angle / thrust limits (actuators). Rate limit: from the last published
+        command over the time between their stamps (one period if not later).
+        """
+        values = _fields(cmd)
+        sat = rate = False
+        prev = self.published
+        dt_s = self.period_s
+        if self.rate_limited and prev is not None and stamp > prev[0]:
+            dt_s = (stamp - prev[0]) * 1e-9
+        out = []
+        last = _fields(prev[1]) if prev is not None else values
+        for i, v in enumerate(values):
+            if not math.isfinite(v):
+                return None
+            bound, rate_limit = self.bounds[i]
+            if v > bound:
+                v, sat = bound, True
+            elif v < -bound:
+                v, sat = -bound, True
+            if rate_limit > 0.0 and prev is not None:
+                p, d = last[i], rate_limit * dt_s
+                if v > p + d:
+                    v, rate = p + d, True
+                elif v < p - d:
+                    v, rate = p - d, True
+            out.append(v)
+        changed = sat or rate
+        self.saturated_steps += sat
+        self.rate_limited_steps += rate
+        if changed:
+            cmd = self.command_type(*out)
+        self.published = (stamp, cmd)
+        return cmd
+
+    def _publish(self, cmd: Any, stamp: int) -> List[Output]:
+        out: List[Output] = self.flush_events(stamp) if self.events else []
         if self.spec.command == 'actuators':
             out.append(('actuators', convert.joint_state_from_actuators(cmd, stamp)))
         else:
             out.append(('wrench', convert.wrench_from_command(cmd, stamp)))
         return out
 
+    def watch(self, now_ns: int) -> List[Output]:
+        """
+        Watchdog: while a needed input is stale, publish the failsafe command now.
+
+        Armed by the first step. Needed: the estimate and the reference, and the
+        observer gain for a law that uses it. Called at the loop rate, so the first
+        failsafe command follows the deadline within one period; it is stamped with the
+        clock (``now_ns``).
+        """
+        if self.arm_ns < 0:
+            return []
+        stale = self._stale(now_ns)
+        if not stale:
+            return []
+        self._enter_failsafe('stale', 'input ' + ', '.join(
+            f'{k} stale ({age * 1e-9:.3f} s > {self.timeout_ns * 1e-9:.3f} s)'
+            for k, age in stale))
+        return self._failsafe(now_ns)
+
     def diagnostics(self, stamp_ns: int) -> List[Any]:
-        """Return the controller's status (active law, steps, last terms)."""
+        """Return the controller's status (health, active law, guards, terms)."""
+        cmd = self.published[1] if self.published is not None else None
         values: Dict[str, Any] = {'law': self.params['controller'], 'steps': self.steps,
                                   'unpaired_samples': self.join.dropped,
                                   'switches': self.switches,
-                                  'blending': self.blend is not None}
+                                  'blending': self.blend is not None,
+                                  'failsafe': self.failsafe or 'no',
+                                  'failsafes': self.failsafes,
+                                  'failsafe_commands': self.failsafe_commands,
+                                  'saturated_steps': self.saturated_steps,
+                                  'rate_limited_steps': self.rate_limited_steps,
+                                  'watchdog_armed': self.arm_ns >= 0}
+        if cmd is not None:
+            values['saturated'] = any(abs(v) >= b for v, (b, _) in zip(_fields(cmd),
+                                                                       self.bounds) if b > 0)
+        gain = self._gain(self.last_stamp_ns) if self.last_stamp_ns >= 0 else None
+        if gain is not None:
+            values['observer_gain_per_s'] = f'{gain.gain_per_s:.4g}'
+            values['observer_dynamic_gain'] = f'{gain.dynamic_gain:.4g}'
         values.update({k: f'{v:.4g}' for k, v in getattr(self.law.state, 'terms', {}).items()})
-        return [convert.diagnostic_status('controller', convert.OK,
-                                          f'law {self.params["controller"]}', values=values)]
+        return [self.status('controller', f'law {self.params["controller"]}', stamp_ns,
+                            values)]
+
+
+_GETTERS: Dict[type, Any] = {}
 
 
 def _fields(sample: Any) -> Tuple[float, ...]:
-    return tuple(getattr(sample, f.name) for f in dataclass_fields(sample))
+    """Return the field values of a command sample, in declaration order."""
+    getter = _GETTERS.get(type(sample))
+    if getter is None:
+        names = [f.name for f in dataclass_fields(sample)]
+        getter = _GETTERS[type(sample)] = attrgetter(*names)
+    return getter(sample)
 
 
 class ReferenceStage(Stage):
@@ -354,7 +673,7 @@ class ReferenceStage(Stage):
     NODE = 'reference'
     SPECS = REFERENCE_PARAMS
     INPUTS = {'pressure': 'on_sample'}
-    OUTPUTS = ('reference',)
+    OUTPUTS = ('reference', 'events')
 
     def configure(self) -> None:
         """Build the mission from the parameters."""
@@ -363,9 +682,19 @@ class ReferenceStage(Stage):
             self.start_ns = -1
 
     def on_sample(self, msg: Any) -> List[Output]:
-        """Return the reference at the stamp of one sensor sample."""
-        stamp = convert.ns_from_time(msg.header.stamp)
+        """Return the reference at the stamp of one (valid) sensor sample."""
+        stamp = self.accept('pressure', msg)
+        if stamp < 0:
+            return []
         if self.start_ns < 0:
             self.start_ns = stamp
+        self.loop.add(stamp)
         ref = self.mission.sample((stamp - self.start_ns) * 1e-9)
-        return [('reference', convert.trajectory_from_reference(ref, stamp))]
+        out = self.flush_events(stamp) if self.events else []
+        out.append(('reference', convert.trajectory_from_reference(ref, stamp)))
+        return out
+
+    def diagnostics(self, stamp_ns: int) -> List[Any]:
+        """Return the reference's status (trajectory, loop, input validation)."""
+        return [self.status('reference', f'trajectory {self.params["trajectory"]}', stamp_ns,
+                            {'trajectory': self.params['trajectory']})]

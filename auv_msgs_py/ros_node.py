@@ -5,7 +5,12 @@ The thin rclpy shell shared by every node: a :class:`Stage` wired to ROS.
 units, ranges, read-only), validates every change in the on-set callback (a rejected
 value returns the reason and changes nothing), applies accepted changes in the post-set
 callback, creates the publishers and subscriptions of the stage's topic keys from the
-topic table, and publishes ``/diagnostics`` once a second. :func:`run_node` is the
+topic table, and publishes ``/diagnostics`` once a second. A second timer on the node
+clock (ROS time: simulated time under ``use_sim_time``) calls :meth:`Stage.on_time` at
+the loop rate (``watchdog.period_s``), which runs the watchdogs; rejected input messages
+are logged at most once per :data:`REJECT_LOG_PERIOD_S`, and every event the stage
+publishes (failsafe, recovery, health changes) is logged at its level.
+:func:`run_node` is the
 ``main()`` of every executable: it accepts ``--ros-args``, turns configuration errors
 into one line and a non-zero exit, and treats Ctrl-C/SIGTERM as a normal end.
 """
@@ -15,6 +20,7 @@ from __future__ import annotations
 import importlib
 import signal
 import sys
+import time
 from typing import Any, Callable, Dict, List, Optional, Sequence, Type
 
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
@@ -30,7 +36,10 @@ from . import convert
 from .params import check_value, ParameterError, ParamSpec
 from .ros_qos import topic_qos
 from .stage import Output, Stage
-from .topics import topic
+from .topics import LOOP_PERIOD_S, topic
+
+#: Rejected input messages are logged at most once per this many seconds (wall time).
+REJECT_LOG_PERIOD_S = 5.0
 
 _TYPES = {bool: Parameter.Type.BOOL, int: Parameter.Type.INTEGER,
           float: Parameter.Type.DOUBLE, str: Parameter.Type.STRING}
@@ -136,17 +145,60 @@ class StageNode(SpecNode):
                                                topic('diagnostics').name,
                                                topic_qos('diagnostics'))
         self.create_timer(1.0, self._publish_diagnostics)
+        self._rejects_logged = 0
+        self._reject_log_wall = -REJECT_LOG_PERIOD_S
+        self.create_timer(float(self.param_values.get('watchdog.period_s', LOOP_PERIOD_S)),
+                          self._on_time)
 
     def _callback(self, key: str, method: Callable[[Any], List[Output]]) -> Callable:
+        guard = self.stage.guard
+
         def callback(msg: Any) -> None:
             self.received[key] += 1
+            now = self.now_ns()
+            if now > 0:  # the arrival time (input ages) and the future-stamp reference
+                guard.clock_ns = now
             self.publish(method(msg))
+            if guard.total_rejected != self._rejects_logged:
+                self._log_rejections()
         return callback
 
+    def _on_time(self) -> None:
+        """Timer at the loop rate: the stage's time-driven checks (watchdog)."""
+        self.publish(self.stage.on_time(self.now_ns()))
+        if self.stage.guard.total_rejected != self._rejects_logged:
+            self._log_rejections()
+
+    def _log_rejections(self) -> None:
+        """Log rejected input messages, at most once per REJECT_LOG_PERIOD_S."""
+        wall = time.monotonic()
+        if wall - self._reject_log_wall < REJECT_LOG_PERIOD_S:
+            return
+        guard = self.stage.guard
+        new = guard.total_rejected - self._rejects_logged
+        self._rejects_logged = guard.total_rejected
+        self._reject_log_wall = wall
+        self.get_logger().warning(f'rejected {new} input message(s) (total '
+                                  f'{guard.total_rejected}); last: {guard.last_reason}')
+
     def publish(self, outputs: List[Output]) -> None:
-        """Publish the stage's outputs on their topics."""
+        """Publish the stage's outputs on their topics (events are logged too)."""
         for key, msg in outputs:
             self.pubs[key].publish(msg)
+            if key == 'events':
+                self._log_events(msg)
+
+    def _log_events(self, msg: Any) -> None:
+        logger = self.get_logger()
+        for status in msg.status:
+            level = convert.status_level(status)
+            text = f'{status.name}: {status.message}'
+            if level >= convert.ERROR:
+                logger.error(text)
+            elif level == convert.WARN:
+                logger.warning(text)
+            else:
+                logger.info(text)
 
     def check_changes(self, changed: Dict[str, Any]) -> Optional[str]:
         """Delegate cross-checks to the stage."""

@@ -26,7 +26,7 @@ from typing import Any, Deque, Dict, List, Optional, Tuple
 from auv_msgs_py import convert
 from auv_msgs_py.params import ParamSpec
 from auv_msgs_py.samples import VehicleState
-from auv_msgs_py.stage import Output, Stage
+from auv_msgs_py.stage import Output, Stage, VALIDATION_PARAMS
 
 from .rng import component_rng
 from .sensors.imu import ImuParams, ImuSensor
@@ -89,7 +89,7 @@ SENSOR_PARAMS: Tuple[ParamSpec, ...] = (
               'axis and sample [m/s]', 0.0, 10.0),
     ParamSpec('velocity.resolution_mps', _VP.resolution_mps, 'quantization step, 0 = none '
               '[m/s]', 0.0, 1.0),
-) + _fault_specs('velocity', 'mps', 'm/s', 0.5, 10.0, 'each velocity axis')
+) + _fault_specs('velocity', 'mps', 'm/s', 0.5, 10.0, 'each velocity axis') + VALIDATION_PARAMS
 
 
 @dataclass(frozen=True)
@@ -158,7 +158,7 @@ class SensorsStage(Stage):
     NODE = 'sensors'
     SPECS = SENSOR_PARAMS
     INPUTS = {'truth': 'on_truth'}
-    OUTPUTS = ('pressure', 'imu', 'velocity')
+    OUTPUTS = ('pressure', 'imu', 'velocity', 'events')
 
     def configure(self) -> None:
         """Build the sensor models once per run; later calls only replace parameters."""
@@ -218,11 +218,14 @@ class SensorsStage(Stage):
         return dt_s
 
     def on_truth(self, msg: Any) -> List[Output]:
-        """Return the sensor messages due after one true state (see module docstring)."""
+        """Return the sensor messages due after one (valid) true state (module docstring)."""
+        if self.accept('truth', msg) < 0:
+            return []
         stamp, s = convert.state_from_odometry(msg)
         dt_s = self._differentiate(stamp, s)
         self.samples += 1
-        out: List[Output] = []
+        self.loop.add(stamp)
+        out: List[Output] = self.flush_events(stamp) if self.events else []
         ch = self.faults['pressure']
         pressure = self.pressure.sample(s.depth_m, ch.outlier())
         out.extend(('pressure', m) for m in ch.delay(
@@ -245,4 +248,4 @@ class SensorsStage(Stage):
             values.update({f'{name}.published': ch.published, f'{name}.dropped': ch.dropped,
                            f'{name}.outliers': ch.outliers, f'{name}.queued': len(ch.queue)})
         values['imu.gyro_bias_std_radps'] = f'{math.sqrt(self.imu.bias_var_rad2ps2):.3g}'
-        return [convert.diagnostic_status('sensors', convert.OK, 'sampling', values=values)]
+        return [self.status('sensors', 'sampling', stamp_ns, values)]

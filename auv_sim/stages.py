@@ -8,7 +8,7 @@ from typing import Any, List, Tuple
 from auv_msgs_py import convert
 from auv_msgs_py.params import ParamSpec
 from auv_msgs_py.samples import ActuatorCommand, BodyWrench, VehicleState
-from auv_msgs_py.stage import Output, Stage
+from auv_msgs_py.stage import Output, Stage, VALIDATION_PARAMS
 from auv_msgs_py.topics import LOOP_RATE_HZ
 import yaml
 
@@ -58,7 +58,8 @@ PLANT_PARAMS: Tuple[ParamSpec, ...] = (
     ParamSpec('disturbance.force_z_n', 0.0, 'external heave force, positive down [N]',
               -1e3, 1e3),
     ParamSpec('disturbance.torque_z_nm', 0.0, 'external yaw torque [N m]', -1e3, 1e3),
-) + SCENARIO_PARAMS + tuple(p for spec in plant_specs() for p in spec.params)
+) + SCENARIO_PARAMS + tuple(p for spec in plant_specs() for p in spec.params) + (
+    VALIDATION_PARAMS)
 
 
 class PlantStage(Stage):
@@ -149,14 +150,14 @@ class PlantStage(Stage):
         return []
 
     def on_wrench(self, msg: Any) -> List[Output]:
-        """Hold a new body wrench command until the next one (thruster vehicles)."""
-        if self.spec.command != 'wrench':
+        """Hold a new (valid) body wrench command until the next one (thruster vehicles)."""
+        if self.accept('wrench', msg) < 0 or self.spec.command != 'wrench':
             return []
         return self._hold(*convert.command_from_wrench(msg))
 
     def on_actuators(self, msg: Any) -> List[Output]:
-        """Hold a new fin/propeller command until the next one (finned vehicles)."""
-        if self.spec.command != 'actuators':
+        """Hold a new (valid) fin/propeller command until the next one (finned vehicles)."""
+        if self.accept('actuators', msg) < 0 or self.spec.command != 'actuators':
             return []
         return self._hold(*convert.actuators_from_joint_state(msg))
 
@@ -182,12 +183,13 @@ class PlantStage(Stage):
             self.model.water_heave_mps = self.model.current_torque_nm = 0.0
         self.last_stamp_ns = stamp_ns
         self.ticks += 1
+        self.loop.add(stamp_ns)
         out: List[Output] = [('truth', convert.odometry_from_state(self.state(), stamp_ns,
                                                                    'truth'))]
         self._payload_event()
         if self.events:
             out.append(('events', convert.diagnostic_array(stamp_ns, self.events)))
-            self.events = []
+            self.events.clear()
         return out
 
     def _payload_event(self) -> None:
@@ -211,8 +213,8 @@ class PlantStage(Stage):
         """Return the plant's status (ticks, commands, command age)."""
         age = ((self.last_stamp_ns - self.command_stamp_ns) * 1e-9
                if self.command_stamp_ns >= 0 else float('nan'))
-        return [convert.diagnostic_status(
-            'plant', convert.OK, f'model {self.params["model"]}', values={
+        return [self.status(
+            'plant', f'model {self.params["model"]}', stamp_ns, {
                 'ticks': self.ticks, 'commands_received': self.commands_received,
                 'command_age_s': f'{age:.3f}', 'scheme': self.scheme,
                 'scenario': self.params['scenario'],

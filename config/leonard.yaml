@@ -36,6 +36,8 @@ sensors:
       dropout_probability: 0.0
       outlier_probability: 0.0
       outlier_magnitude_mps: 0.5
+    validation:
+      max_future_s: 1.0
 observer:
   ros__parameters:
     observer: high_gain
@@ -63,6 +65,16 @@ observer:
       heave_inertia_kg: 63.0
       heave_damping_lin_nspm: 12.6
       net_buoyancy_n: 9.0
+    watchdog:
+      timeout_periods: 10
+      period_s: 0.04
+    divergence:
+      max_innovation_m: 10.0
+      max_heave_mps: 50.0
+      max_gain_per_s: 10000.0
+      max_dynamic_gain: 1000.0
+    validation:
+      max_future_s: 1.0
 reference:
   ros__parameters:
     trajectory: paper002
@@ -77,6 +89,8 @@ reference:
     sine:
       amplitude_m: 1.0
       omega_radps: 1.0
+    validation:
+      max_future_s: 1.0
 controller:
   ros__parameters:
     controller: nlpid
@@ -87,6 +101,22 @@ controller:
     limits:
       max_force_n: 44.0
       max_torque_nm: 13.0
+      max_force_rate_nps: 0.0
+      max_torque_rate_nmps: 0.0
+      max_fin_rate_degps: 0.0
+    failsafe:
+      mode: zero
+      surface_force_n: 5.0
+    watchdog:
+      timeout_periods: 10
+      period_s: 0.04
+    divergence:
+      max_innovation_m: 10.0
+      max_heave_mps: 50.0
+      max_gain_per_s: 10000.0
+      max_dynamic_gain: 1000.0
+    validation:
+      max_future_s: 1.0
     nominal:
       heave_inertia_kg: 63.0
       heave_damping_lin_nspm: 12.6
@@ -361,6 +391,8 @@ plant:
       process_noise_moment_nmrs: 0.05
       initial_surge_mps: 0.0
       heave_coriolis_as_printed: false
+    validation:
+      max_future_s: 1.0
 recorder:
   ros__parameters:
     flush_period_s: 0.5
