@@ -1,23 +1,30 @@
 """
 ``auv analyze``: bag metrics checked against independent computations.
 
-The metrics of a hand-made bag against hand computation, the in-memory path of
-``auv campaign`` against the bag path, timing against the sensor emulator's own counters.
+The metric functions against signals with known answers; the metrics of a hand-made bag
+against hand computation; the in-memory path of ``auv campaign`` against the bag path;
+the vectorized reader against rosbags' decoding; timing against the sensor emulator's
+own counters; truncated bags and the CLI outputs (text, JSON, CSV, PNG).
 """
 
+import csv
+import io
 import json
 import math
 import os
 import shutil
 
-from auv_control.analysis.bag_metrics import analyze, analyze_bag
-from auv_control.analysis.run_data import RunCollector
+from auv_control.analysis.bag_metrics import (analyze, analyze_bag, axis_metrics,
+                                              effort_stats, settling_time, sign_changes)
+from auv_control.analysis.run_data import FIELDS, RunCollector, RunData
+from auv_control.bag.reader import TopicColumns
 from auv_control.bag.writer import BagError, BagWriter
 from auv_control.metrics import tracking_summary
 from auv_control.runner import HeadlessGraph, resolve_graph, run_metadata
 from auv_msgs_py import convert
 from auv_msgs_py.samples import BodyWrench, ReferenceSample, VehicleState
 from auv_msgs_py.topics import topic, TOPICS
+import numpy as np
 import pytest
 from rclpy.serialization import serialize_message
 import yaml
@@ -27,6 +34,93 @@ T0 = 1_000_000_000  # first stamp of the hand-made bag (1 s)
 PERIOD = 40 * MS
 DEPTH_E = [0.3, -0.4, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.5]  # per truth tick
 FORCE = [10.0, 10.0, 44.0, 44.0, 10.0, 10.0, 10.0, 10.0, 10.0, 10.0]
+
+
+# --- the metric functions on signals with known answers ------------------------------------
+T = 0.04  # s
+
+
+def test_sine_rmse_is_amplitude_over_root_two():
+    t = np.arange(250) * T  # 5 periods of 2 s
+    a = axis_metrics('depth', 'm', t, 0.7 * np.sin(np.pi * t), T)
+    assert a.rmse == pytest.approx(0.7 / math.sqrt(2.0), rel=1e-12)
+    assert a.mean == pytest.approx(0.0, abs=1e-12) and a.samples == 250
+    assert a.max_abs == pytest.approx(0.7, rel=3e-3)  # the peak falls between samples
+    assert a.iae == pytest.approx(0.7 * 2.0 / math.pi * 10.0, rel=3e-3)  # mean |sin| = 2/pi
+
+
+def test_iae_and_itae_of_known_signals():
+    n = 100
+    t = np.arange(n) * T
+    const = axis_metrics('depth', 'm', t, np.full(n, -0.5), T)
+    assert const.iae == pytest.approx(0.5 * n * T, rel=1e-12)
+    assert const.itae == pytest.approx(0.5 * T * T * n * (n - 1) / 2, rel=1e-12)
+    ramp = axis_metrics('depth', 'm', t, t, T)
+    assert ramp.itae == pytest.approx(T ** 3 * (n - 1) * n * (2 * n - 1) / 6, rel=1e-12)
+    tau, t = 0.5, np.arange(500) * 0.002
+    decay = axis_metrics('yaw', 'deg', t, np.exp(-t / tau), 0.002)
+    end = t[-1] + 0.002
+    assert decay.iae == pytest.approx(tau * (1 - math.exp(-end / tau)), rel=0.003)
+    assert decay.itae == pytest.approx(
+        tau * tau * (1 - (1 + end / tau) * math.exp(-end / tau)), rel=0.003)
+
+
+@pytest.mark.parametrize('band_fraction, band', [(0.02, None), (0.02, 0.05), (0.05, None)])
+def test_first_order_step_settles_at_tau_ln_one_over_band(band_fraction, band):
+    tau = 0.5
+    t = np.arange(200) * T
+    y = 1.0 - np.exp(-t / tau)  # a unit step from rest
+    a = axis_metrics('depth', 'm', t, y - 1.0, T, step=1.0 - y[0], band=band,
+                     band_fraction=band_fraction)
+    b = band if band is not None else band_fraction
+    assert a.band == pytest.approx(b)
+    assert abs(a.settling_s - tau * math.log(1.0 / b)) <= T
+    assert a.overshoot == 0.0  # a first-order response never overshoots
+
+
+def test_settling_time_edge_cases():
+    t = np.arange(5) * T
+    assert settling_time(t, np.array([0.0, 0.01, 0.0, 0.0, 0.0]), 0.1) == 0.0
+    assert math.isnan(settling_time(t, np.array([0.0, 0.0, 0.0, 0.0, 0.5]), 0.1))
+    assert settling_time(t, np.array([0.5, 0.2, 0.0, 0.0, 0.0]), 0.1) == pytest.approx(2 * T)
+    assert math.isnan(settling_time(t, np.zeros(5), float('nan')))  # no step, no band
+
+
+@pytest.mark.parametrize('zeta, direction', [(0.3, 1.0), (0.6, 1.0), (0.3, -1.0)])
+def test_overshoot_of_a_second_order_step(zeta, direction):
+    wn, dt = 2.0, 0.005
+    t = np.arange(2000) * dt
+    wd = wn * math.sqrt(1 - zeta ** 2)
+    y = 1 - np.exp(-zeta * wn * t) * (np.cos(wd * t) + zeta / math.sqrt(1 - zeta ** 2)
+                                      * np.sin(wd * t))
+    y, r = direction * y, direction
+    a = axis_metrics('depth', 'm', t, y - r, dt, step=r - y[0])
+    peak = math.exp(-zeta * math.pi / math.sqrt(1 - zeta ** 2))
+    assert a.overshoot == pytest.approx(peak, rel=1e-3)
+    assert a.overshoot_pct == pytest.approx(100 * peak, rel=1e-3)
+    # 2 % settling of the envelope exp(-zeta wn t) sqrt(1 + ...) is near 4 / (zeta wn)
+    assert 0.5 * 4 / (zeta * wn) < a.settling_s < 1.5 * 4 / (zeta * wn)
+    assert a.steady_state == pytest.approx(np.mean(y - r))  # every sample by default
+
+
+def test_steady_state_error_is_the_mean_over_the_stated_final_window():
+    t = np.arange(100) * T  # 0 .. 3.96 s
+    e = np.where(t < 3.0, 1.0, 0.25)
+    a = axis_metrics('depth', 'm', t, e, T, steady_from_s=3.0)
+    assert (a.steady_state, a.steady_samples, a.steady_from_s) == (0.25, 25, pytest.approx(3.0))
+
+
+def test_chattering_of_a_square_wave_and_effort_integrals():
+    u = np.tile(np.r_[np.full(5, 2.0), np.full(5, -2.0)], 25)  # 250 samples, 2.5 Hz
+    duration = (len(u) - 1) * T
+    e = effort_stats('force_z', 'N', u, T, duration, limit=2.0)
+    assert sign_changes(u) == 49
+    assert e.sign_changes_per_s == pytest.approx(49 / duration)
+    assert e.l2 == pytest.approx(4.0 * 250 * T) and e.l1 == pytest.approx(2.0 * 250 * T)
+    assert e.variation_per_s == pytest.approx(49 * 4.0 / duration)
+    assert e.saturated_fraction == 1.0
+    assert sign_changes(np.array([1.0, 0.0, 1.0, 0.0, -1.0, -1.0])) == 1  # zeros skipped
+    assert effort_stats('force_z', 'N', np.full(10, 1.0), T, 0.36, 2.0).saturated_fraction == 0
 
 
 def _write(bag, key, log_ns, msg):
@@ -95,6 +189,20 @@ def test_hand_made_bag_gives_the_hand_computed_numbers(hand_bag):
     assert flat['depth.max_abs_m'] == pytest.approx(0.5)
     assert flat['depth.final_m'] == pytest.approx(0.5)
     assert flat['depth.iae_ms'] == pytest.approx(1.2 * 0.04)
+    # ITAE: T sum t|e| with t from the window start (tick 5 is lost: times 0 .. 0.4 s)
+    assert flat['depth.itae_ms2'] == pytest.approx(0.04 * (0.04 * 0.4 + 0.40 * 0.5))
+    # the step: reference at the end (2 m) - truth at the start (2.3 m); the overshoot is
+    # the largest error against its direction (-0.4 m); the last error is out of the band
+    assert flat['depth.step_m'] == pytest.approx(-0.3)
+    assert flat['depth.overshoot_m'] == pytest.approx(0.4)
+    assert flat['depth.overshoot_pct'] == pytest.approx(400.0 / 3.0)
+    assert flat['depth.band_m'] == pytest.approx(0.006)
+    assert math.isnan(flat['depth.settling_s'])
+    # steady state: the last 10 % of the 0.4 s window, t >= 0.36 s: 0 and 0.5 m
+    assert flat['depth.steady_state_m'] == pytest.approx(0.25)
+    assert m.axis('depth').steady_samples == 2
+    assert flat['window.steady_from_s'] == pytest.approx(0.36)
+    assert flat['window.ticks'] == 10
     # 179 - (-179) = 358 deg is a -2 deg error once wrapped
     assert flat['yaw.rmse_deg'] == pytest.approx(2.0)
     assert flat['yaw.mean_deg'] == pytest.approx(-2.0)
@@ -107,6 +215,9 @@ def test_hand_made_bag_gives_the_hand_computed_numbers(hand_bag):
     assert flat['effort.force_z.l2_n2s'] == pytest.approx(sum(f * f for f in FORCE) * 0.04)
     assert flat['effort.force_z.variation_nps'] == pytest.approx(68.0 / 0.4)
     assert flat['effort.force_z.max_abs_n'] == 44.0
+    assert flat['effort.force_z.l1_ns'] == pytest.approx(sum(FORCE) * 0.04)
+    assert flat['effort.force_z.sign_changes_per_s'] == 0.0
+    assert flat['effort.force_z.saturated_fraction'] == pytest.approx(0.2)
     assert 'effort.torque_z.rms_nm' not in flat
     assert flat['saturation.fraction'] == pytest.approx(0.2)
     timing = {t.topic: t for t in m.timing}
@@ -122,6 +233,9 @@ def test_hand_made_bag_gives_the_hand_computed_numbers(hand_bag):
     assert timing['truth'].max_gap_ms == pytest.approx(80.0)
     assert flat['timing.missing_ticks'] == 1 and flat['timing.unanswered'] == 1
     assert flat['timing.delay_max_ms'] == pytest.approx(7.0)
+    assert flat['timing.latency_p50_ms'] == pytest.approx(9.0)  # wrench log - stamp
+    assert flat['timing.jitter_p99_ms'] == pytest.approx(0.0)  # constant offsets
+    assert flat['timing.rate_hz'] == pytest.approx(9 / 0.4)
     assert [(round(e.t_s, 9), e.source, e.message) for e in m.events] == \
         [(0.12, 'plant: payload', 'payload hanging')]
     (status,) = m.statuses
@@ -195,6 +309,55 @@ def test_in_memory_metrics_equal_the_bag_metrics(faulty_run):
     assert whole.axis('depth').samples == summary.samples
 
 
+def test_vectorized_reader_equals_rosbags_decoding(faulty_run):
+    tmp, _, _, _ = faulty_run
+    fast, slow = analyze_bag(tmp / 'run', 0.5), analyze_bag(tmp / 'run', 0.5, fast=False)
+    assert fast.read['decoded'] == 0 and fast.read['vectorized'] > 600
+    assert fast.read['layouts'] == 7  # one per loop topic
+    assert slow.read['vectorized'] == 0 and slow.read['decoded'] == fast.read['vectorized']
+    _nan_equal(fast.metrics.flat(), slow.metrics.flat())  # every metric, exactly
+    assert fast.metrics.statuses == slow.metrics.statuses
+    assert fast.metrics.events == slow.metrics.events
+    a, _ = RunData.from_bag(tmp / 'run')
+    b, _ = RunData.from_bag(tmp / 'run', fast=False)
+    for name in ('truth', 'estimate', 'reference', 'wrench', 'gain'):
+        assert np.array_equal(getattr(a, name).values, getattr(b, name).values), name
+    assert all(np.array_equal(a.stamps[k][i], b.stamps[k][i]) for k in b.stamps for i in (0, 1))
+    assert set(a.stamps) == set(b.stamps) == {'truth', 'pressure', 'imu', 'estimate',
+                                              'observer_gain', 'reference', 'wrench'}
+
+
+def test_vectorized_reader_falls_back_when_the_layout_differs():
+    """Frame ids of another length or other bytes: decoded one by one, same result."""
+    frames = ['a', 'bb', 'a', 'a_much_longer_frame', 'a', 'ab']
+    payloads = []
+    for k, frame in enumerate(frames):
+        msg = convert.wrench_from_command(BodyWrench(force_z_n=k + 0.5, torque_z_nm=-1.0 * k),
+                                          k * PERIOD)
+        msg.header.frame_id = frame
+        payloads.append(bytes(serialize_message(msg)))
+    buf = np.frombuffer(b''.join(payloads), dtype=np.uint8)
+    sizes = np.array([len(p) for p in payloads], dtype=np.int64)
+    offsets = np.concatenate([[0], np.cumsum(sizes)[:-1]])
+    logs = np.arange(len(frames), dtype=np.int64)
+    spec, width = FIELDS['wrench']
+    fast, slow = TopicColumns(topic('wrench').msg_type, spec, width), \
+        TopicColumns(topic('wrench').msg_type, spec, width)
+    fast.add_payloads(buf, offsets, sizes, logs)
+    slow.add_payloads(buf, offsets, sizes, logs, vectorized=False)
+    # 'a' and 'bb' pad to the same size, 'ab' too: their string bytes differ from the
+    # first 'a', so they are decoded; the long frame id has its own verified layout
+    assert (fast.fast, fast.slow, fast.layouts) == (4, 2, 2)
+    for x, y in zip(fast.result(), slow.result()):
+        assert np.array_equal(x, y)
+    stamps, _, values = fast.result()
+    assert stamps.tolist() == [k * PERIOD for k in range(6)]
+    assert values[:, 2].tolist() == [k + 0.5 for k in range(6)]
+    assert values[:, 5].tolist() == [-float(k) for k in range(6)]
+    fast.add_payloads(buf, offsets[:1], sizes[:1] - 40, logs[:1])  # cut short: skipped
+    assert fast.failed == 1 and len(fast.result()[0]) == 6
+
+
 def test_timing_matches_the_sensor_emulator_counters(faulty_run):
     tmp, _, faults, result = faulty_run
     m = analyze_bag(tmp / 'run').metrics
@@ -218,7 +381,7 @@ def test_killed_bag_is_analyzed_up_to_its_last_chunk(faulty_run):
     assert not killed.complete
     assert 'the file ends without a footer' in killed.metrics.notes[0]
     assert 'auv bag reindex' in killed.metrics.notes[0]
-    last_s = killed.metrics.series['depth [m]']['t_s'][-1]  # its last reference
+    last_s = killed.metrics.series['tracking']['depth']['t_s'][-1]  # its last reference
     assert 1.8 < last_s < 2.0
     full = analyze_bag(tmp / 'run', end_s=last_s).metrics
     assert killed.metrics.axis('depth').rmse == full.axis('depth').rmse
@@ -265,39 +428,145 @@ def _auv(capsys, *args):
     return _Proc(capsys, args)
 
 
-def test_analyze_cli_text_json_plot_and_comparison(hand_bag, faulty_run, tmp_path,
-                                                   capsys):
+def _none_for_nan(flat):
+    return {k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in flat.items()}
+
+
+def test_analyze_cli_text_json_csv_and_plots(faulty_run, tmp_path, capsys):
     tmp, _, _, _ = faulty_run
-    out = tmp_path / 'a.json'
-    proc = _auv(capsys, 'analyze', str(tmp / 'run'), '--start', '1', '--json', str(out), '--plot',
-                str(tmp_path / 'a.png'))
+    out, sheet, plots = tmp_path / 'a.json', tmp_path / 'a.csv', tmp_path / 'plots'
+    proc = _auv(capsys, 'analyze', tmp / 'run', '--start', '1', '--json', out, '--csv', sheet,
+                '--plot', plots, '--band', 'yaw=0.5', '--steady-s', '1')
     assert proc.returncode == 0, proc.stderr
     assert 'tracking (truth - reference' in proc.stdout and 'saturation: 0.0 %' in proc.stdout
+    assert 'window t = 1.000 .. 4.000 s: 76 true-state ticks, every one counted' in proc.stdout
+    m = analyze_bag(tmp / 'run', 1.0, bands={'yaw': 0.5}, steady_s=1.0).metrics
+    depth = m.axis('depth')
+    t = m.series['tracking']['depth']['t_s']
+    assert depth.steady_samples == np.count_nonzero(t >= 3.0 - 1e-9) > 20
+    assert depth.steady_state == pytest.approx(np.mean(m.series['tracking']['depth']['error'][
+        t >= 3.0 - 1e-9]))
+    assert (f'steady state: mean error over t >= 3.000 s ({depth.steady_samples} samples)'
+            in proc.stdout)
+    assert 'absolute for yaw 0.5' in proc.stdout and 'plots: 4 PNG files' in proc.stdout
+    expected = m.flat()
     (entry,) = json.loads(out.read_text())
-    assert entry['complete'] and entry['window_s'] == pytest.approx([1.0, 4.0])
+    assert entry['complete'] and entry['lost'] == [] and entry['window_s'] == [1.0, 4.0]
     for key in ('depth.rmse_m', 'yaw.rmse_deg', 'effort.force_z.l2_n2s',
-                'effort.torque_z.l2_n2m2s', 'saturation.fraction'):
+                'effort.torque_z.l2_n2m2s', 'saturation.fraction', 'depth.settling_s',
+                'yaw.itae_degs2', 'effort.torque_z.sign_changes_per_s'):
         assert key in entry['metrics'], key
-    assert entry['metrics'] == pytest.approx(analyze_bag(tmp / 'run', 1.0).metrics.flat())
-    assert (tmp_path / 'a.png').read_bytes()[:8] == b'\x89PNG\r\n\x1a\n'
-    both = _auv(capsys, 'analyze', str(tmp / 'run'), str(hand_bag), '--json', '-')
+    assert entry['metrics'] == pytest.approx(_none_for_nan(expected))
+    assert entry['metrics']['yaw.band_deg'] == 0.5
+    rows = list(csv.reader(io.StringIO(sheet.read_text())))
+    assert rows[0] == ['metric', str(tmp / 'run')]
+    got = {r[0]: float(r[1]) if r[1] else float('nan') for r in rows[1:]}
+    _nan_equal(got, expected)  # repr() of every float: exact
+    names = sorted(p.name for p in plots.iterdir())
+    assert names == ['run_commands.png', 'run_error.png', 'run_observer_gain.png',
+                     'run_tracking.png']
+    assert all((plots / n).read_bytes()[:8] == b'\x89PNG\r\n\x1a\n' for n in names)
+
+
+def test_analyze_cli_compares_bags_side_by_side(hand_bag, faulty_run, tmp_path, capsys):
+    tmp, _, _, _ = faulty_run
+    both = _auv(capsys, 'analyze', tmp / 'run', hand_bag, '--json', '-')
     assert both.returncode == 0
     assert [e['run']['mode'] for e in json.loads(both.stdout)] == ['sim', 'launch']
-    table = _auv(capsys, 'analyze', str(tmp / 'run'), str(tmp / 'killed'))
+    sheet = _auv(capsys, 'analyze', tmp / 'run', hand_bag, '--csv', '-')
+    rows = list(csv.reader(io.StringIO(sheet.stdout)))
+    assert rows[0] == ['metric', str(tmp / 'run'), str(hand_bag)]
+    assert float({r[0]: r[2] for r in rows}['depth.rmse_m']) == pytest.approx(math.sqrt(0.05))
+    table = _auv(capsys, 'analyze', tmp / 'run', tmp / 'killed', '--plot', tmp_path / 'p')
+    assert table.returncode == 0, table.stderr
     lines = table.stdout.splitlines()
-    assert lines[0].split()[:3] == ['bag', 'mode', 'model']
-    assert [ln.split()[0] for ln in lines[2:]] == ['run', 'killed']
+    assert lines[0].split() == ['metric', 'run', 'killed']  # one column per bag
+    rows = {ln.split()[0]: ln.split()[1:] for ln in lines[2:] if ln and ln[0] != ' '}
+    assert rows['mode'] == ['sim', 'sim'] and rows['complete'] == ['yes', 'NO']
+    assert float(rows['depth.rmse_m'][0]) == pytest.approx(
+        analyze_bag(tmp / 'run').metrics.flat()['depth.rmse_m'], rel=1e-3)
+    assert 'estimate.depth.rmse_m' in rows and 'estimate.depth.iae_ms' not in rows
+    assert 'incomplete: ' in table.stdout and 'the file ends without a footer' in table.stdout
+    assert (tmp_path / 'p' / 'comparison_error.png').is_file()
+    assert (tmp_path / 'p' / 'killed_tracking.png').is_file()
+
+
+@pytest.fixture(scope='module')
+def chunked_bag(tmp_path_factory):
+    """Return a 3 s headless run's bag, flushed (a chunk closed) every 0.5 s."""
+    path = tmp_path_factory.mktemp('chunked') / 'run'
+    params = resolve_graph([], [], seed=4)
+    bag = BagWriter(path, custom_data=run_metadata(params, 'sim'))
+    graph = HeadlessGraph(params, serialize_message, bag)
+    graph.routes['truth'].append(
+        lambda msg: (bag.flush() if convert.ns_from_time(msg.header.stamp) % 500_000_000 == 0
+                     else None) or [])
+    graph.run(3.0)
+    bag.close()
+    return path
+
+
+def test_truncated_and_damaged_bags_give_a_report_never_a_traceback(chunked_bag, tmp_path,
+                                                                    capsys):
+    mcap = chunked_bag / 'run_0.mcap'
+    size = mcap.stat().st_size
+    ticks = []
+    for cut in (60, size // 4, size // 2, 3 * size // 4, size - 5):
+        bag = tmp_path / f'cut{cut}'
+        shutil.copytree(chunked_bag, bag)
+        (bag / 'metadata.yaml').unlink()
+        with open(bag / 'run_0.mcap', 'r+b') as fh:
+            fh.truncate(cut)
+        proc = _auv(capsys, 'analyze', bag, '--json', tmp_path / 'out.json')
+        assert 'Traceback' not in proc.stderr
+        if cut == 60:  # nothing but the header: nothing usable
+            assert proc.returncode == 2 and proc.stderr.count('\n') == 1
+            assert 'no /auv/state/truth messages to analyze' in proc.stderr
+            continue
+        assert proc.returncode == 0, proc.stderr
+        assert 'incomplete: ' in proc.stdout and 'no metadata.yaml' in proc.stdout
+        (entry,) = json.loads((tmp_path / 'out.json').read_text())
+        (lost,) = entry['lost']
+        assert lost['messages'] > 0 and lost['stopped']
+        ticks.append(entry['ticks'])
+        info = _auv(capsys, 'bag', 'info', bag)
+        assert info.returncode == 0 and 'INCOMPLETE' in info.stdout
+    assert ticks == sorted(ticks) and ticks[0] < ticks[-1] == 76  # the cut footer loses none
+    garbage = tmp_path / 'garbage'
+    shutil.copytree(chunked_bag, garbage)
+    data = bytearray((garbage / 'run_0.mcap').read_bytes())
+    data[size // 2:size // 2 + 64] = os.urandom(64)
+    (garbage / 'run_0.mcap').write_bytes(bytes(data))
+    proc = _auv(capsys, 'analyze', garbage)
+    assert proc.returncode == 0 and 'damaged' in proc.stdout and 'Traceback' not in proc.stderr
+    (garbage / 'run_0.mcap').write_bytes(b'not an mcap file')
+    proc = _auv(capsys, 'analyze', garbage)
+    assert proc.returncode == 2 and 'is not an MCAP file' in proc.stderr
+    shutil.rmtree(garbage)
+    proc = _auv(capsys, 'analyze', garbage, chunked_bag)  # one usable bag of two
+    assert proc.returncode == 0 and 'bag not found' in proc.stderr
+    assert proc.stdout.splitlines()[0].startswith('bag: ')
 
 
 @pytest.mark.parametrize('args, words', [
     (['analyze', 'missing_bag'], 'bag not found: missing_bag'),
     (['analyze', 'x', '--start', '3', '--end', '2'], 'the window needs 0 <= --start < --end'),
+    (['analyze', 'x', '--json', '-', '--csv', '-'], 'only one of --json and --csv'),
 ])
 def test_analyze_cli_errors_are_one_line(args, words, tmp_path, capsys, monkeypatch):
     monkeypatch.chdir(tmp_path)
     proc = _auv(capsys, *args)
     assert proc.returncode == 2
     assert proc.stderr.strip().count('\n') == 0 and words in proc.stderr
+
+
+def test_analyze_cli_with_no_usable_bag_says_why_for_each(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    proc = _auv(capsys, 'analyze', 'x', 'y')
+    assert proc.returncode == 2
+    assert proc.stderr.splitlines() == [
+        'auv: error: bag not found: x (left out)', 'auv: error: bag not found: y (left out)',
+        'auv: error: none of the 2 bags could be analyzed']
 
 
 def test_analyze_cli_window_error_is_one_line(hand_bag, capsys):

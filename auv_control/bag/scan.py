@@ -15,6 +15,12 @@ the trailing bytes ``rclpy.serialization.serialize_message`` leaves after some m
 longer than the data), which ``Typestore.deserialize_cdr`` rejects as a size mismatch.
 :func:`header_stamp_ns` reads a stamped message's ``header.stamp`` straight from the
 payload without deserializing it.
+
+Without per-message callbacks (``auv bag info``, ``auv analyze``), chunks are read
+without a Python object per message: each chunk is decompressed once, its records are
+walked with one ``struct`` unpack each, and the messages are handed over as a
+:class:`MessageBlock` (arrays of channel ids, log times and payload offsets into the
+uncompressed chunk); the per-channel counts and times are updated with numpy.
 """
 
 from __future__ import annotations
@@ -26,12 +32,14 @@ from pathlib import Path
 import re
 import struct
 from typing import Callable, Dict, List, Optional, Tuple
+import zlib
 
 from mcap.data_stream import ReadDataStream
 from mcap.opcode import Opcode
 from mcap.records import (Attachment, Channel, Chunk, DataEnd, Footer, Header, Message,
                           Metadata, Schema, Statistics)
 from mcap.stream_reader import breakup_chunk
+import numpy as np
 import yaml
 
 from .writer import BagError, typestore
@@ -47,6 +55,49 @@ MAX_TRAILING_BYTES = 16
 MessageCallback = Callable[[str, str, int, bytes], None]
 #: ``on_record(message_record)``: the MCAP record itself (channel id, sequence, times)
 RecordCallback = Callable[[Message], None]
+#: ``progress(bytes read, bytes in all files)``
+ProgressCallback = Callable[[int, int], None]
+_RECORD_HEAD = struct.Struct('<BQ')
+#: Bytes of a message record before its payload: channel id, sequence, log and publish time.
+_MESSAGE_HEAD = 22
+
+
+@dataclass
+class MessageBlock:
+    """
+    The messages of one chunk (or one unchunked message) as arrays, without objects.
+
+    Attributes
+    ----------
+    data : numpy.ndarray
+        The uncompressed records (uint8).
+    channel_id : numpy.ndarray
+        Channel id of each message (int64), in file order.
+    log_ns : numpy.ndarray
+        Log time of each message (int64 ns).
+    offset, size : numpy.ndarray
+        Where each CDR payload starts in ``data`` and its length (int64 bytes).
+
+    """
+
+    data: np.ndarray
+    channel_id: np.ndarray
+    log_ns: np.ndarray
+    offset: np.ndarray
+    size: np.ndarray
+
+    def __len__(self) -> int:
+        """Return the number of messages."""
+        return len(self.offset)
+
+    def payload(self, i: int) -> bytes:
+        """Return the payload of message ``i``."""
+        o = int(self.offset[i])
+        return self.data[o:o + int(self.size[i])].tobytes()
+
+
+#: ``on_block(file_scan, block)``: the messages of a known channel, a chunk at a time
+BlockCallback = Callable[['FileScan', MessageBlock], None]
 
 
 @dataclass
@@ -143,7 +194,10 @@ def _stream(body: bytes) -> ReadDataStream:
 
 
 def scan_file(path: str | os.PathLike, on_message: Optional[MessageCallback] = None,
-              on_record: Optional[RecordCallback] = None) -> FileScan:
+              on_record: Optional[RecordCallback] = None,
+              on_block: Optional[BlockCallback] = None,
+              progress: Optional[ProgressCallback] = None, progress_base: int = 0,
+              progress_total: int = 0) -> FileScan:
     """
     Read an MCAP file record by record, stopping at the first damaged record.
 
@@ -157,6 +211,15 @@ def scan_file(path: str | os.PathLike, on_message: Optional[MessageCallback] = N
     on_record : callable, optional
         Called with each such MCAP message record (channel id, sequence, log and
         publish times, data), in file order.
+    on_block : callable, optional
+        Without ``on_message`` and ``on_record`` only: called as
+        ``on_block(scan, block)`` with the messages of known channels of each chunk
+        (:class:`MessageBlock`), in file order; no per-message object is made.
+    progress : callable, optional
+        Called as ``progress(progress_base + bytes read, progress_total or file size)``
+        after each top-level record.
+    progress_base, progress_total : int
+        Bytes before this file and in all files of the bag (for ``progress``).
 
     Returns
     -------
@@ -171,12 +234,14 @@ def scan_file(path: str | os.PathLike, on_message: Optional[MessageCallback] = N
     """
     path = Path(path)
     scan = FileScan(path)
+    fast = on_message is None and on_record is None
     try:
         fh = open(path, 'rb')
     except OSError as exc:
         raise BagError(f'cannot open {path}: {exc.strerror}') from None
     with fh:
         scan.size_bytes = os.fstat(fh.fileno()).st_size
+        total = progress_total or scan.size_bytes
         if fh.read(len(MCAP_MAGIC)) != MCAP_MAGIC:
             raise BagError(f'{path} is not an MCAP file (no MCAP magic at its start)')
         pos = len(MCAP_MAGIC)
@@ -189,20 +254,25 @@ def scan_file(path: str | os.PathLike, on_message: Optional[MessageCallback] = N
             if len(head) < 9:
                 scan.stopped = f'a record header is cut short at byte {pos}'
                 break
-            opcode, length = struct.unpack('<BQ', head)
+            opcode, length = _RECORD_HEAD.unpack(head)
             if pos + 9 + length > scan.size_bytes:
                 scan.stopped = (f'a record is cut short at byte {pos} (it needs {length} '
                                 f'bytes, {scan.size_bytes - pos - 9} remain)')
                 break
             body = fh.read(length)
             try:
-                done = _record(scan, opcode, body, on_message, on_record)
+                if fast:
+                    done = _record_fast(scan, opcode, body, on_block)
+                else:
+                    done = _record(scan, opcode, body, on_message, on_record)
             except Exception as exc:  # a damaged record: CRC, decompression, layout
                 scan.stopped = (f'the record at byte {pos} is damaged '
                                 f'({type(exc).__name__}: {exc})')
                 break
             pos += 9 + length
             scan.valid_bytes = pos
+            if progress is not None:
+                progress(progress_base + pos, total)
             if done:
                 if fh.read(len(MCAP_MAGIC)) != MCAP_MAGIC:
                     scan.stopped = 'the footer is not followed by the MCAP magic'
@@ -215,9 +285,7 @@ def scan_file(path: str | os.PathLike, on_message: Optional[MessageCallback] = N
 def _record(scan: FileScan, opcode: int, body: bytes, on_message: Optional[MessageCallback],
             on_record: Optional[RecordCallback]) -> bool:
     """Apply one top-level record to the scan; return True at the footer."""
-    if opcode == Opcode.HEADER:
-        scan.header = Header.read(_stream(body))
-    elif opcode == Opcode.CHUNK:
+    if opcode == Opcode.CHUNK:
         chunk = Chunk.read(_stream(body))
         records = breakup_chunk(chunk, validate_crc=True)  # CRC of the uncompressed data
         if scan.chunks == 0:
@@ -231,6 +299,15 @@ def _record(scan: FileScan, opcode: int, body: bytes, on_message: Optional[Messa
                Channel.read(stream) if opcode == Opcode.CHANNEL else
                Message.read(stream, len(body)))
         _data_record(scan, rec, on_message, on_record)
+    else:
+        return _other_record(scan, opcode, body)
+    return False
+
+
+def _other_record(scan: FileScan, opcode: int, body: bytes) -> bool:
+    """Apply a record that is neither a chunk nor a data record; return True at the footer."""
+    if opcode == Opcode.HEADER:
+        scan.header = Header.read(_stream(body))
     elif opcode == Opcode.METADATA:
         rec = Metadata.read(_stream(body))
         scan.metadata.append((rec.name, dict(rec.metadata)))
@@ -246,6 +323,135 @@ def _record(scan: FileScan, opcode: int, body: bytes, on_message: Optional[Messa
         scan.footer = True
         return True
     return False  # indexes and summary offsets: rebuilt by a writer, not needed here
+
+
+def chunk_records(chunk: Chunk) -> bytes:
+    """
+    Return the uncompressed records of a chunk, checked against its size and CRC.
+
+    Raises
+    ------
+    ValueError
+        If the compression is unknown, or the size or CRC does not match.
+
+    """
+    if chunk.compression == 'zstd':
+        import zstandard
+        data = zstandard.decompress(chunk.data, chunk.uncompressed_size)
+    elif chunk.compression == 'lz4':
+        import lz4.frame
+        data = lz4.frame.decompress(chunk.data)
+    elif chunk.compression == '':
+        data = chunk.data
+    else:
+        raise ValueError(f'unknown chunk compression {chunk.compression!r}')
+    if len(data) != chunk.uncompressed_size:
+        raise ValueError(f'the chunk holds {len(data)} bytes, its header says '
+                         f'{chunk.uncompressed_size}')
+    if chunk.uncompressed_crc != 0 and zlib.crc32(data) != chunk.uncompressed_crc:
+        raise ValueError('the CRC of the uncompressed chunk does not match')
+    return bytes(data)
+
+
+def _record_fast(scan: FileScan, opcode: int, body: bytes,
+                 on_block: Optional[BlockCallback]) -> bool:
+    """:func:`_record` without per-message objects (see :class:`MessageBlock`)."""
+    if opcode == Opcode.CHUNK:
+        chunk = Chunk.read(_stream(body))
+        block = _walk_records(scan, chunk_records(chunk))  # raises before it changes scan
+        if scan.chunks == 0:
+            scan.compression = chunk.compression
+        scan.chunks += 1
+        _deliver(scan, block, on_block)
+    elif opcode == Opcode.MESSAGE:
+        _deliver(scan, _walk_records(scan, _RECORD_HEAD.pack(opcode, len(body)) + body),
+                 on_block)
+    elif opcode in (Opcode.SCHEMA, Opcode.CHANNEL):
+        stream = _stream(body)
+        _data_record(scan, Schema.read(stream) if opcode == Opcode.SCHEMA else
+                     Channel.read(stream), None, None)
+    else:
+        return _other_record(scan, opcode, body)
+    return False
+
+
+def _walk_records(scan: FileScan, records: bytes) -> Tuple[MessageBlock, list]:
+    """
+    Return the messages of a run of records, and its schemas and channels.
+
+    Messages whose channel is not defined before them are left out (orphans, counted
+    on delivery).
+
+    Raises
+    ------
+    ValueError
+        If a record overruns the data or a message record is too short.
+
+    """
+    unpack = _RECORD_HEAD.unpack_from
+    end = len(records)
+    starts: List[int] = []
+    add = starts.append
+    defs: list = []  # (messages before it, Schema or Channel record)
+    pos = 0
+    while pos < end:
+        if pos + 9 > end:
+            raise ValueError(f'a record header overruns the chunk at byte {pos}')
+        opcode, length = unpack(records, pos)
+        nxt = pos + 9 + length
+        if nxt > end:
+            raise ValueError(f'a record overruns the chunk at byte {pos}')
+        if opcode == Opcode.MESSAGE:
+            add(pos)
+        elif opcode == Opcode.SCHEMA:
+            defs.append((len(starts), Schema.read(_stream(records[pos + 9:nxt]))))
+        elif opcode == Opcode.CHANNEL:
+            defs.append((len(starts), Channel.read(_stream(records[pos + 9:nxt]))))
+        pos = nxt
+    data = np.frombuffer(records, dtype=np.uint8)
+    at = np.asarray(starts, dtype=np.int64)
+    length = _take(data, at + 1, '<u8').astype(np.int64)
+    if np.any(length < _MESSAGE_HEAD):
+        raise ValueError('a message record is shorter than its header')
+    block = MessageBlock(data, _take(data, at + 9, '<u2').astype(np.int64),
+                         _take(data, at + 15, '<u8').astype(np.int64), at + 9 + _MESSAGE_HEAD,
+                         length - _MESSAGE_HEAD)
+    return block, defs
+
+
+def _take(data: np.ndarray, at: np.ndarray, dtype: str) -> np.ndarray:
+    """Return the little-endian values of ``dtype`` that start at the positions ``at``."""
+    width = np.dtype(dtype).itemsize
+    return np.ascontiguousarray(data[at[:, None] + np.arange(width)]).view(dtype)[:, 0]
+
+
+def _deliver(scan: FileScan, walked: Tuple[MessageBlock, list],
+             on_block: Optional[BlockCallback]) -> None:
+    """Apply a walked chunk to the scan (channels, counts, times) and hand it over."""
+    block, defs = walked
+    known = np.zeros(len(block), dtype=bool)
+    for cid in scan.channels:
+        known |= block.channel_id == cid
+    for before, rec in defs:
+        new_channel = isinstance(rec, Channel) and rec.id not in scan.channels
+        _data_record(scan, rec, None, None)
+        if new_channel:
+            known[before:] |= block.channel_id[before:] == rec.id
+    scan.orphans += int(np.count_nonzero(~known))
+    if not known.all():
+        keep = np.flatnonzero(known)
+        block = MessageBlock(block.data, block.channel_id[keep], block.log_ns[keep],
+                             block.offset[keep], block.size[keep])
+    if not len(block):
+        return
+    for cid in np.flatnonzero(np.bincount(block.channel_id)).tolist():
+        times = block.log_ns[block.channel_id == cid]
+        lo, hi = int(times.min()), int(times.max())
+        scan.counts[cid] = scan.counts.get(cid, 0) + len(times)
+        scan.first_ns[cid] = min(lo, scan.first_ns.get(cid, lo))
+        scan.last_ns[cid] = max(hi, scan.last_ns.get(cid, hi))
+    if on_block is not None:
+        on_block(scan, block)
 
 
 def _data_record(scan: FileScan, rec: object, on_message: Optional[MessageCallback],
@@ -375,10 +581,13 @@ class BagScan:
         return out
 
 
-def scan_bag(path: str | os.PathLike, on_message: Optional[MessageCallback] = None
-             ) -> BagScan:
+def scan_bag(path: str | os.PathLike, on_message: Optional[MessageCallback] = None,
+             on_block: Optional[BlockCallback] = None,
+             progress: Optional[ProgressCallback] = None) -> BagScan:
     """
     Scan every MCAP file of a bag (see :func:`bag_files`, :func:`scan_file`).
+
+    ``progress(bytes read, bytes of all files)`` is called as the files are read.
 
     Raises
     ------
@@ -389,7 +598,12 @@ def scan_bag(path: str | os.PathLike, on_message: Optional[MessageCallback] = No
     path = Path(path)
     files = bag_files(path)
     meta = read_metadata(path) if path.is_dir() else None
-    return BagScan(path, [scan_file(f, on_message) for f in files], meta)
+    sizes = [f.stat().st_size for f in files]
+    scans = []
+    for f, base in zip(files, np.cumsum([0] + sizes[:-1]).tolist()):
+        scans.append(scan_file(f, on_message, on_block=on_block, progress=progress,
+                               progress_base=int(base), progress_total=sum(sizes)))
+    return BagScan(path, scans, meta)
 
 
 def header_stamp_ns(data: bytes) -> int:

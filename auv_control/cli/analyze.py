@@ -2,28 +2,45 @@
 ``auv analyze`` and ``auv bag info|reindex``: what a recorded run did, and bag repair.
 
 ``auv analyze BAG [BAG ...]`` prints the analysis of
-:func:`~auv_control.analysis.bag_metrics.analyze_bag` (tracking, estimation, command,
-saturation, observer, timing, events, diagnostics); with several bags, one comparison row
-per bag; ``--json`` writes everything, with the flat metric keys of ``auv campaign``.
-``auv bag info BAG`` lists a bag's files, state, run metadata and topics, checking the
-MCAP summary and ``metadata.yaml`` against the messages actually read; ``auv bag reindex
-BAG`` rebuilds the summary and ``metadata.yaml`` of a bag whose recorder was killed
-(:mod:`auv_control.bag.reindex`).
+:func:`~auv_control.analysis.bag_metrics.analyze_bag` (tracking and estimation per axis,
+command effort and chattering, saturation, observer, timing, events, diagnostics); with
+several bags, a comparison table with one column per bag; ``--json`` and ``--csv`` write
+the flat metric keys of ``auv campaign``; ``--plot DIR`` writes PNG figures
+(:mod:`auv_control.analysis.plots`). ``auv bag info BAG`` lists a bag's files, state, run
+metadata and topics, checking the MCAP summary and ``metadata.yaml`` against the
+messages actually read; ``auv bag reindex BAG`` rebuilds the summary and
+``metadata.yaml`` of a bag whose recorder was killed (:mod:`auv_control.bag.reindex`).
 """
 
 from __future__ import annotations
 
 import argparse
+import csv
 from datetime import datetime, timezone
+import io
 import json
 import math
 from pathlib import Path
 import sys
 from typing import Any, Dict, List, Optional, Sequence
 
-from .common import CliError, guarded, table
+from .common import CliError, guarded, Progress, table
 
 _LEVELS = {0: 'OK', 1: 'WARN', 2: 'ERROR', 3: 'STALE'}
+_LATENCY_NOTE = {'sim': ' (auv sim bags log a message at the stamp of the tick that made it: '
+                        'only the emulated sensor latency shows, 0 without it)'}
+
+
+def _band(text: str) -> tuple:
+    axis, sep, value = text.partition('=')
+    try:
+        band = float(value)
+    except ValueError:
+        band = float('nan')
+    if not sep or not axis.strip() or not band > 0:
+        raise argparse.ArgumentTypeError(f'expected AXIS=BAND with BAND > 0 (e.g. depth=0.05, '
+                                         f'yaw=1, estimate.depth=0.01), got {text!r}')
+    return axis.strip().replace('_', ' '), band
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -31,23 +48,43 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser('analyze', help='analyze recorded runs: tracking, estimation, effort, '
                                        'timing',
                        description='Analyze bags of auv launch or auv sim runs (complete or '
-                                   'not): tracking and estimation errors matched by stamp, '
-                                   'command effort, observer gain, per-topic timing, events '
-                                   'and diagnostics. With several bags: one comparison '
-                                   'row per bag.')
+                                   'not): per axis RMSE, IAE, ITAE, max error, overshoot, '
+                                   'settling time and steady-state error of the true state '
+                                   'against the reference and of the estimate against the '
+                                   'truth (matched by stamp); command effort, chattering '
+                                   'and saturation; observer gain; per-topic timing; events '
+                                   'and diagnostics. docs/analysis.md defines every number. '
+                                   'With several bags: a comparison table, one column per '
+                                   'bag.')
     p.add_argument('bags', nargs='+', metavar='BAG', help='bag directory (or .mcap file)')
     p.add_argument('--start', type=float, default=0.0, metavar='S',
                    help='window start, s from the first true-state stamp (default: 0)')
     p.add_argument('--end', type=float, default=None, metavar='S',
                    help='window end, s from the first true-state stamp (default: the end)')
+    p.add_argument('--band', type=_band, action='append', default=[], metavar='AXIS=BAND',
+                   help='absolute settling band of an axis in its unit (depth m, yaw deg, '
+                        'surge m/s; estimate.<state> for the estimation error); repeatable')
+    p.add_argument('--band-fraction', type=float, default=0.02, metavar='F',
+                   help='settling band of the other axes as a fraction of the step size '
+                        '(default: 0.02)')
+    p.add_argument('--steady-s', type=float, default=None, metavar='S',
+                   help='steady-state error: mean error over the last S s of the window '
+                        '(default: the last 10 %% of the window)')
     p.add_argument('--json', default=None, metavar='FILE',
                    help="also write the analysis as JSON (a list, one entry per bag; '-' "
                         'for stdout instead of the text)')
-    p.add_argument('--plot', default=None, metavar='PNG',
-                   help='also write a plot of the window (truth, reference, estimate, '
-                        'commands; several bags are overlaid)')
+    p.add_argument('--csv', default=None, metavar='FILE',
+                   help='also write the flat metrics as CSV (one row per metric, one column '
+                        "per bag; '-' for stdout instead of the text)")
+    p.add_argument('--plot', default=None, metavar='DIR',
+                   help='also write PNG figures into DIR: reference vs actual, error, '
+                        'commands, observer gain, with the events marked')
     p.add_argument('--full', action='store_true',
-                   help='with several bags, also print each full report')
+                   help='with several bags, also print each full report, and every metric '
+                        'in the comparison')
+    p.add_argument('--slow', action='store_true',
+                   help='decode every message with rosbags instead of the vectorized '
+                        'reader (the same numbers, several times slower: a check)')
     p.set_defaults(func=run_analyze)
 
     b = sub.add_parser('bag', help='bag tools: info, reindex',
@@ -83,6 +120,23 @@ def _g(value: Optional[float]) -> str:
     return 'n/a' if value is None or not math.isfinite(value) else f'{value:.4g}'
 
 
+def _pct(value: float) -> str:
+    return 'n/a' if not math.isfinite(value) else f'{100 * value:.1f}'
+
+
+def _axis_tables(title: str, rows: Sequence[Any]) -> List[str]:
+    errors = table(['axis', 'unit', 'samples', 'RMSE', 'mean', 'max |e|', 'final', 'IAE u s',
+                    'ITAE u s2'],
+                   [[a.axis, a.unit, a.samples, _g(a.rmse), _g(a.mean), _g(a.max_abs),
+                     _g(a.final), _g(a.iae), _g(a.itae)] for a in rows], 'llrrrrrrr')
+    response = table(['axis', 'unit', 'step', 'overshoot', 'overshoot %', 'band',
+                      'settling s', 'steady e', 'steady samples'],
+                     [[a.axis, a.unit, _g(a.step), _g(a.overshoot), _g(a.overshoot_pct),
+                       _g(a.band), _g(a.settling_s), _g(a.steady_state), a.steady_samples]
+                      for a in rows], 'llrrrrrrr')
+    return ['', title, errors, '', response]
+
+
 def report_lines(analysis: Any) -> List[str]:
     """Return a :class:`~auv_control.analysis.bag_metrics.BagAnalysis` as printable lines."""
     from ..analysis.run_data import RUN_KEYS
@@ -92,21 +146,33 @@ def report_lines(analysis: Any) -> List[str]:
     out = [f'bag: {analysis.path}' + (f'  ({run})' if run else '')]
     out += [f'note: {n}' for n in m.notes]
     out.append(f'{m.ticks} ticks at {1.0 / m.period_s:.3f} Hz over {m.span_s:.3f} s '
-               f'({m.missing_ticks} missing); window t = {m.window_s[0]:.2f} .. '
-               f'{m.window_s[1]:.2f} s')
-    headers = ['axis', 'unit', 'samples', 'RMSE', 'mean', 'max |e|', 'final', 'IAE']
-    for title, rows in (('tracking (truth - reference, matched by stamp)', m.tracking),
-                        ('estimation (estimate - truth, matched by stamp)', m.estimation)):
-        if rows:
-            out += ['', title, table(headers, [
-                [a.axis, a.unit, a.samples, _g(a.rmse), _g(a.mean), _g(a.max_abs),
-                 _g(a.final), _g(a.iae)] for a in rows], 'llrrrrrr')]
+               f'({m.missing_ticks} missing)')
+    matched = m.tracking[0].samples if m.tracking else 0
+    out.append(f'window t = {m.window_s[0]:.3f} .. {m.window_s[1]:.3f} s: {m.window_ticks} '
+               f'true-state ticks, every one counted ({matched} matched by a reference of '
+               'the same stamp)')
+    if m.tracking:
+        a = m.tracking[0]
+        bands = ', '.join(f'{k} {v:g}' for k, v in m.options.get('bands', {}).items())
+        out.append(f'steady state: mean error over t >= {a.steady_from_s:.3f} s '
+                   f'({a.steady_samples} samples); settling band: '
+                   f'{100 * m.options["band_fraction"]:g} % of |step|'
+                   + (f', absolute for {bands}' if bands else '')
+                   + '; settling time: from the window start until |e| stays in the band')
+    if m.tracking:
+        out += _axis_tables('tracking (truth - reference, matched by stamp)', m.tracking)
+    if m.estimation:
+        out += _axis_tables('estimation (estimate - truth, matched by stamp)', m.estimation)
     if m.effort:
-        out += ['', 'command (L2 = sum of u^2 T, in unit^2 s)', table(
-            ['channel', 'unit', 'samples', 'RMS', 'max |u|', 'limit', 'L2', 'variation /s'],
-            [[e.channel, e.unit, e.samples, _g(e.rms), _g(e.max_abs),
-              '' if e.limit is None else _g(e.limit), _g(e.l2), _g(e.variation_per_s)]
-             for e in m.effort], 'llrrrrrr')]
+        out += ['', 'command (int u^2 = T sum u^2, int |u| = T sum |u|; chattering = sign '
+                    'changes per s; saturated: |u| at the actuator limit)', table(
+                        ['channel', 'unit', 'samples', 'RMS', 'max |u|', 'limit', 'int u^2',
+                         'int |u|', 'variation /s', 'sign changes /s', 'saturated %'],
+                        [[e.channel, e.unit, e.samples, _g(e.rms), _g(e.max_abs),
+                          '' if e.limit is None else _g(e.limit), _g(e.l2), _g(e.l1),
+                          _g(e.variation_per_s), _g(e.sign_changes_per_s),
+                          '' if e.limit is None else _pct(e.saturated_fraction)]
+                         for e in m.effort], 'llrrrrrrrrr')]
         out.append('saturation: ' + (
             f'{100 * m.saturation_fraction:.1f} % of the commands have a channel at the '
             "plant's actuator limit" if math.isfinite(m.saturation_fraction) else
@@ -114,14 +180,21 @@ def report_lines(analysis: Any) -> List[str]:
     if m.observer:
         out += ['', 'observer: ' + ', '.join(f'{k} {_g(v)}' for k, v in m.observer.items())]
     if m.timing:
+        flat = m.flat()
         out += ['', 'timing over the whole bag, ms (age = log time - stamp; after truth = '
-                    'log time - log time of the true state of that stamp)', table(
-                        ['topic', 'msgs', 'missing', 'dup', 'max gap', 'age p50', 'age max',
-                         'after truth p50', 'p95', 'max'],
+                    'log time - log time of the true state of that stamp; jitter = |d log '
+                    'time - d stamp|)', table(
+                        ['topic', 'msgs', 'missing', 'dup', 'max gap', 'age p50', 'p99',
+                         'max', 'after truth p50', 'p95', 'p99', 'max', 'jitter p50', 'p99'],
                         [[t.topic, t.messages, t.missing, t.duplicates, _g(t.max_gap_ms),
-                          _g(t.age_p50_ms), _g(t.age_max_ms), _g(t.delay_p50_ms),
-                          _g(t.delay_p95_ms), _g(t.delay_max_ms)] for t in m.timing],
-                        'lrrrrrrrrr')]
+                          _g(t.age_p50_ms), _g(t.age_p99_ms), _g(t.age_max_ms),
+                          _g(t.delay_p50_ms), _g(t.delay_p95_ms), _g(t.delay_p99_ms),
+                          _g(t.delay_max_ms), _g(t.jitter_p50_ms), _g(t.jitter_p99_ms)]
+                         for t in m.timing], 'lrrrrrrrrrrrrr'),
+                f'loop rate {_g(flat["timing.rate_hz"])} Hz; sensor-to-command latency '
+                f'(command log time - stamp) p50 {_g(flat["timing.latency_p50_ms"])} ms, '
+                f'p99 {_g(flat["timing.latency_p99_ms"])} ms' + _LATENCY_NOTE.get(
+                    m.run.get('mode', ''), '')]
     if m.events:
         out += ['', 'events', table(['t s', 'source', 'message'],
                                     [[f'{e.t_s:.3f}', e.source, e.message]
@@ -134,119 +207,133 @@ def report_lines(analysis: Any) -> List[str]:
     return out
 
 
-def comparison_table(analyses: Sequence[Any]) -> str:
-    """Return one row per bag: run, window, RMSE per tracked axis, effort, timing."""
-    axes: List[str] = []
+def _metric_keys(analyses: Sequence[Any], full: bool) -> List[str]:
+    keys: List[str] = []
+    seen = set()
     for a in analyses:
-        axes += [f'{x.axis} {x.unit}' for x in a.metrics.tracking
-                 if f'{x.axis} {x.unit}' not in axes]
-    rows = []
-    for a in analyses:
-        m = a.metrics
-        flat = m.flat()
-        rmse = {f'{x.axis} {x.unit}': x.rmse for x in m.tracking}
-        est = m.axis('depth', estimation=True)
-        rows.append([Path(a.path).name, m.run.get('mode', '?'), m.run.get('model', '?'),
-                     m.run.get('controller', '?'), m.run.get('seed', '?'),
-                     f'{m.window_s[0]:.1f}-{m.window_s[1]:.1f}']
-                    + [_g(rmse.get(x)) for x in axes]
-                    + [_g(est.rmse if est else None), _g(100 * m.saturation_fraction),
-                       int(flat['timing.missing_ticks'] + flat['timing.unanswered']),
-                       _g(flat['timing.delay_max_ms'])])
-    return table(['bag', 'mode', 'model', 'controller', 'seed', 'window s']
-                 + [f'RMSE {x}' for x in axes]
-                 + ['est. RMSE depth m', 'saturated %', 'missing', 'max delay ms'],
-                 rows, 'llllrr' + 'r' * (len(axes) + 4))
-
-
-def plot_reports(analyses: Sequence[Any], path: Path) -> Path:
-    """
-    Write one PNG panel per tracked axis and command channel; several bags are overlaid.
-
-    Raises
-    ------
-    CliError
-        Without matplotlib, or if the file cannot be written.
-
-    """
-    try:
-        import matplotlib
-        matplotlib.use('Agg')
-        import matplotlib.pyplot as plt
-    except ImportError:
-        raise CliError('--plot needs matplotlib (pip install matplotlib)') from None
-    reports = [a.metrics for a in analyses]
-    panels: List[str] = []
-    for r in reports:
-        panels += [p for p in r.series if p not in panels]
-    if not panels:
-        raise CliError('nothing to plot: no tracked axis or command in the window')
-    fig, axes = plt.subplots(len(panels), 1, figsize=(9, 2.2 * len(panels)), sharex=True,
-                             squeeze=False)
-    for ax, panel in zip(axes[:, 0], panels):
-        for i, r in enumerate(reports):
-            data = r.series.get(panel)
-            if data is None:
+        for k in a.metrics.flat():
+            if k in seen:
                 continue
-            name = Path(analyses[i].path).name if len(reports) > 1 else ''
-            color = f'C{i}'
-            if 'command' in data:
-                ax.plot(data['t_s'], data['command'], color=color, lw=1, label=name or None)
-                continue
-            ax.plot(data['t_s'], data['truth'], color=color, lw=1.2,
-                    label=f'{name} truth'.strip())
-            if 'estimate' in data and len(reports) == 1:
-                ax.plot(data['t_estimate_s'], data['estimate'], color='C1', lw=0.8,
-                        label='estimate')
-            if i == 0:
-                ax.plot(data['t_s'], data['reference'], 'k--', lw=0.9, label='reference')
-        ax.set_ylabel(panel)
-        ax.grid(alpha=0.3)
-        if ax.get_legend_handles_labels()[0]:
-            ax.legend(fontsize=7, loc='best')
-    axes[-1, 0].set_xlabel('t [s]')
-    fig.tight_layout()
+            if full or not k.startswith('estimate.') or '.rmse_' in k:
+                keys.append(k)
+                seen.add(k)
+    return keys
+
+
+def bag_labels(analyses: Sequence[Any]) -> List[str]:
+    """Return a short, unique column label per bag (its name, else its path)."""
+    names = [Path(a.path).name for a in analyses]
+    return names if len(set(names)) == len(names) else [str(a.path) for a in analyses]
+
+
+def comparison_table(analyses: Sequence[Any], full: bool = False) -> str:
+    """
+    Return the side-by-side comparison: one column per bag, one row per metric.
+
+    The first rows say what each run is (mode, model, laws, seed, window, completeness);
+    the metric rows are the flat keys (:meth:`RunMetrics.flat`), the estimation ones
+    reduced to their RMSE unless ``full``.
+    """
+    flats = [a.metrics.flat() for a in analyses]
+    rows: List[List[Any]] = []
+    for label, get in (('mode', lambda a: a.metrics.run.get('mode', '?')),
+                       ('model', lambda a: a.metrics.run.get('model', '?')),
+                       ('controller', lambda a: a.metrics.run.get('controller', '?')),
+                       ('observer', lambda a: a.metrics.run.get('observer', '?')),
+                       ('seed', lambda a: a.metrics.run.get('seed', '?')),
+                       ('window s', lambda a: f'{a.metrics.window_s[0]:.2f}-'
+                                              f'{a.metrics.window_s[1]:.2f}'),
+                       ('complete', lambda a: 'yes' if a.complete else 'NO')):
+        rows.append([label] + [get(a) for a in analyses])
+    for key in _metric_keys(analyses, full):
+        rows.append([key] + [_g(f.get(key)) for f in flats])
+    return table(['metric'] + bag_labels(analyses), rows, 'l' + 'r' * len(analyses))
+
+
+def metrics_csv(analyses: Sequence[Any]) -> str:
+    """Return every flat metric as CSV: a ``metric`` column, then one column per bag."""
+    flats = [a.metrics.flat() for a in analyses]
+    buf = io.StringIO()
+    writer = csv.writer(buf, lineterminator='\n')
+    writer.writerow(['metric'] + [str(a.path) for a in analyses])
+    for key in _metric_keys(analyses, True):
+        writer.writerow([key] + [repr(float(f[key])) if key in f and math.isfinite(f[key]) else ''
+                                 for f in flats])
+    return buf.getvalue()
+
+
+def _write_text(target: str, text: str) -> None:
+    if target == '-':
+        sys.stdout.write(text if text.endswith('\n') else text + '\n')
+        return
     try:
-        fig.savefig(path, dpi=110)
+        Path(target).write_text(text if text.endswith('\n') else text + '\n',
+                                encoding='utf-8')
     except OSError as exc:
-        raise CliError(f'cannot write {path}: {exc.strerror or exc}') from None
-    finally:
-        plt.close(fig)
-    return path
+        raise CliError(f'cannot write {target}: {exc.strerror or exc}') from None
 
 
 def _write_json(target: str, data: Any) -> None:
-    text = json.dumps(data, indent=1, allow_nan=False)
-    if target == '-':
-        print(text)
-        return
-    try:
-        Path(target).write_text(text + '\n', encoding='utf-8')
-    except OSError as exc:
-        raise CliError(f'cannot write {target}: {exc.strerror or exc}') from None
+    _write_text(target, json.dumps(data, indent=1, allow_nan=False))
 
 
 @guarded
 def run_analyze(args: argparse.Namespace) -> int:
     """Run ``auv analyze``."""
     from ..analysis.bag_metrics import analyze_bag
+    from ..bag.writer import BagError
 
     if args.start < 0 or (args.end is not None and args.end <= args.start):
         raise CliError(f'the window needs 0 <= --start < --end, got --start {args.start} '
                        f'--end {args.end}')
-    reports = [analyze_bag(b, args.start, args.end) for b in args.bags]
+    if not args.band_fraction > 0:
+        raise CliError(f'--band-fraction must be > 0, got {args.band_fraction}')
+    if args.steady_s is not None and not args.steady_s >= 0:
+        raise CliError(f'--steady-s must be >= 0, got {args.steady_s}')
+    if args.json == '-' and args.csv == '-':
+        raise CliError('only one of --json and --csv can write to stdout (-)')
+    options = {'bands': dict(args.band), 'band_fraction': args.band_fraction,
+               'steady_s': args.steady_s}
+    reports, failed = [], []
+    for bag in args.bags:
+        progress = Progress(f'auv analyze {Path(bag).name}', sys.stderr.isatty())
+        try:
+            reports.append(analyze_bag(bag, args.start, args.end, progress,
+                                       fast=not args.slow, **options))
+        except BagError as exc:
+            if len(args.bags) == 1:
+                raise
+            failed.append(bag)
+            print(f'auv: error: {exc} (left out)', file=sys.stderr)
+    if not reports:
+        raise CliError(f'none of the {len(args.bags)} bags could be analyzed')
     if args.json is not None:
         _write_json(args.json, [r.to_dict() for r in reports])
-    if args.json != '-':
+    if args.csv is not None:
+        _write_text(args.csv, metrics_csv(reports))
+    if '-' not in (args.json, args.csv):
         if len(reports) == 1 or args.full:
             for r in reports:
                 print('\n'.join(report_lines(r)))
                 print()
         if len(reports) > 1:
-            print(comparison_table(reports))
+            print(comparison_table(reports, args.full))
+        for r in reports:
+            for lost in r.lost():
+                print(f'incomplete: {r.path}: {lost["file"]}: read {lost["messages"]} '
+                      f'messages in {lost["chunks"]} chunks, then {lost["stopped"]}'
+                      + (f' ({lost["lost_bytes"]} bytes lost)' if lost['lost_bytes'] else ''))
     if args.plot:
-        plot_reports(reports, Path(args.plot))
-        print(f'plot: {args.plot}', file=sys.stderr if args.json == '-' else sys.stdout)
+        from ..analysis.plots import write_plots
+        try:
+            written = write_plots(reports, args.plot)
+        except ImportError:
+            raise CliError('--plot needs matplotlib (pip install matplotlib)') from None
+        except OSError as exc:
+            raise CliError(f'cannot write the plots into {args.plot}: '
+                           f'{exc.strerror or exc}') from None
+        out = sys.stderr if '-' in (args.json, args.csv) else sys.stdout
+        print(f'plots: {len(written)} PNG files in {args.plot}', file=out)
     return 0
 
 
