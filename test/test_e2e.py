@@ -267,5 +267,6 @@ def test_lockstep_is_deterministic_and_equals_auv_sim(tmp_path):
         assert len(a[name]) == 201, (name, len(a[name]))  # every tick, none lost
         assert a[name] == b[name], f'{name}: two lockstep runs differ'
         assert a[name] == c[name], f'{name}: lockstep differs from auv sim'
+    # /clock every lockstep.clock_period_ticks (5) ticks: t = 0, 0.2, ..., 8.0 s
     clock = [m for _, _, m in read_messages(bags[0], [topic('clock').name])]
-    assert len(clock) == 201 and clock[-1].clock.sec == 8
+    assert len(clock) == 41 and clock[-1].clock.sec == 8 and clock[1].clock.nanosec == 2e8

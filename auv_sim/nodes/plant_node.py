@@ -35,6 +35,8 @@ class PlantNode(StageNode):
 
     #: the most missed ticks made up in one callback (1 s at 25 Hz)
     MAX_CATCH_UP = 25
+    #: a tick due this soon is produced in the current timer callback [ns]
+    EARLY_NS = 2_000_000
 
     def __init__(self, **kwargs: Any) -> None:
         self._lockstep = False
@@ -120,11 +122,11 @@ class PlantNode(StageNode):
 
     # -- real time -------------------------------------------------------------------------
     def _tick(self) -> None:
+        now = self.now_ns()  # before the start gate's graph queries, which take ms
         if self._waiting:
             if not self._ready():
                 return
             self._waiting = False
-        now = self.now_ns()
         if self._next_ns < 0 or now - self._next_ns > self.MAX_CATCH_UP * self._period_ns:
             if self._next_ns >= 0:
                 self.resyncs += 1
@@ -133,7 +135,12 @@ class PlantNode(StageNode):
             self._next_ns = now
             self._first_ns = now
         due = 0
-        while self._next_ns <= now:
+        # a tick due within EARLY_NS is produced now: the grid is anchored at the clock
+        # time read in the first tick's callback, which trails the timer's own schedule
+        # by that callback's latency; waiting for ``now >= due`` would then miss each
+        # tick by microseconds and publish it one period late (measured before this:
+        # the true state logged 41 ms after its stamp)
+        while self._next_ns <= now + self.EARLY_NS:
             if 0 <= self._stop_ns < self._next_ns - self._first_ns:
                 self._finish()
                 return
