@@ -434,9 +434,9 @@ def _none_for_nan(flat):
 
 def test_analyze_cli_text_json_csv_and_plots(faulty_run, tmp_path, capsys):
     tmp, _, _, _ = faulty_run
-    out, sheet, plots = tmp_path / 'a.json', tmp_path / 'a.csv', tmp_path / 'plots'
+    out, sheet = tmp_path / 'a.json', tmp_path / 'a.csv'
     proc = _auv(capsys, 'analyze', tmp / 'run', '--start', '1', '--json', out, '--csv', sheet,
-                '--plot', plots, '--band', 'yaw=0.5', '--steady-s', '1')
+                '--band', 'yaw=0.5', '--steady-s', '1')
     assert proc.returncode == 0, proc.stderr
     assert 'tracking (truth - reference' in proc.stdout and 'saturation: 0.0 %' in proc.stdout
     assert 'window t = 1.000 .. 4.000 s: 76 true-state ticks, every one counted' in proc.stdout
@@ -448,7 +448,7 @@ def test_analyze_cli_text_json_csv_and_plots(faulty_run, tmp_path, capsys):
         t >= 3.0 - 1e-9]))
     assert (f'steady state: mean error over t >= 3.000 s ({depth.steady_samples} samples)'
             in proc.stdout)
-    assert 'absolute for yaw 0.5' in proc.stdout and 'plots: 4 PNG files' in proc.stdout
+    assert 'absolute for yaw 0.5' in proc.stdout
     expected = m.flat()
     (entry,) = json.loads(out.read_text())
     assert entry['complete'] and entry['lost'] == [] and entry['window_s'] == [1.0, 4.0]
@@ -462,10 +462,6 @@ def test_analyze_cli_text_json_csv_and_plots(faulty_run, tmp_path, capsys):
     assert rows[0] == ['metric', str(tmp / 'run')]
     got = {r[0]: float(r[1]) if r[1] else float('nan') for r in rows[1:]}
     _nan_equal(got, expected)  # repr() of every float: exact
-    names = sorted(p.name for p in plots.iterdir())
-    assert names == ['run_commands.png', 'run_error.png', 'run_observer_gain.png',
-                     'run_tracking.png']
-    assert all((plots / n).read_bytes()[:8] == b'\x89PNG\r\n\x1a\n' for n in names)
 
 
 def test_analyze_cli_compares_bags_side_by_side(hand_bag, faulty_run, tmp_path, capsys):
@@ -487,8 +483,12 @@ def test_analyze_cli_compares_bags_side_by_side(hand_bag, faulty_run, tmp_path, 
         analyze_bag(tmp / 'run').metrics.flat()['depth.rmse_m'], rel=1e-3)
     assert 'estimate.depth.rmse_m' in rows and 'estimate.depth.iae_ms' not in rows
     assert 'incomplete: ' in table.stdout and 'the file ends without a footer' in table.stdout
-    assert (tmp_path / 'p' / 'comparison_error.png').is_file()
-    assert (tmp_path / 'p' / 'killed_tracking.png').is_file()
+    assert 'plots: 9 PNG files' in table.stdout
+    names = sorted(p.name for p in (tmp_path / 'p').iterdir())
+    assert names == ['comparison_error.png'] + [
+        f'{bag}_{kind}.png' for bag in ('killed', 'run')
+        for kind in ('commands', 'error', 'observer_gain', 'tracking')]
+    assert all((tmp_path / 'p' / n).read_bytes()[:8] == b'\x89PNG\r\n\x1a\n' for n in names)
 
 
 @pytest.fixture(scope='module')

@@ -16,7 +16,7 @@ import time
 from auv_control.bag.reader import canonical_payloads, read_messages
 from auv_control.bag.reindex import reindex, run_info_custom_data
 from auv_control.bag.scan import decode, header_stamp_ns, scan_bag, scan_file
-from auv_control.bag.writer import BagError, BagWriter
+from auv_control.bag.writer import BagError, BagWriter, typestore
 from auv_control.runner import HeadlessGraph, resolve_graph, run_metadata
 from auv_msgs_py import convert
 from auv_msgs_py.samples import ActuatorCommand
@@ -170,6 +170,39 @@ def test_run_info_message_gives_the_recorder_custom_data():
                                           'plant.parameters': text}
     assert run_info_custom_data(': not yaml [') == {'mode': 'launch',
                                                     'plant.parameters': ': not yaml ['}
+
+
+def test_reader_reads_remus_bags_whose_joint_states_rosbags_rejects(tmp_path, capsys):
+    """A remus_dive auv sim bag: every JointState has rclpy's 8 trailing bytes."""
+    from auv_control.analysis.bag_metrics import analyze_bag
+    from auv_control.cli.main import main
+
+    cfg = os.path.join(os.path.dirname(__file__), '..', 'config', 'remus_open_loop.yaml')
+    bag = tmp_path / 'remus'
+    assert main(['sim', '--params-file', cfg, '-p', 'plant:model:=remus_dive', '--duration',
+                 '1', '--bag', str(bag), '--quiet']) == 0, capsys.readouterr().err
+    actuators = topic('actuators')
+    raw = [d for name, _, _, d in _records(bag / 'remus_0.mcap')[1] if name == actuators.name]
+    with pytest.raises(Exception, match='size mismatch'):  # what rosbags itself does
+        typestore().deserialize_cdr(raw[0], actuators.msg_type)
+    got = [(name, msg) for name, _, msg in read_messages(bag)]
+    commands = [convert.actuators_from_joint_state(m)[1] for n, m in got
+                if n == actuators.name]
+    assert len(commands) == len(raw) == 26
+    assert commands[0].thrust_n == pytest.approx(6.661)
+    assert commands[0].stern_plane_rad == pytest.approx(-0.09538, abs=1e-5)  # -5.465 deg
+    canonical = canonical_payloads(bag)
+    assert len(canonical[actuators.name]) == 26
+    assert all(len(c) == len(r) - 8 for c, r in zip(canonical[actuators.name], raw))
+    assert [decode(c, actuators.msg_type).effort[2] for c in canonical[actuators.name]] == \
+        [c.thrust_n for c in commands]
+    assert {n for n in canonical} == {name for name, _ in got}
+    # the vectorized reader of auv analyze reads them too, with the same values
+    result = analyze_bag(bag)
+    assert result.read['decoded'] == 0
+    flat = result.metrics.flat()
+    assert flat['effort.propeller.rms_n'] == pytest.approx(6.661)
+    assert flat['effort.stern_plane.max_abs_deg'] == pytest.approx(5.465)
 
 
 def test_decode_accepts_rclpy_trailing_bytes_and_rejects_garbage():
