@@ -230,6 +230,10 @@ def run_node(factory: Callable[[], Node], args: Optional[List[str]] = None) -> i
     and return 2; they never show a traceback.
     """
     args = sys.argv if args is None else args
+    reason = check_params_files(args)
+    if reason:  # rcl would log its own multi-line error first
+        print(f'error: {reason}', file=sys.stderr)
+        return 2
     try:
         rclpy.init(args=args)
     except Exception as exc:  # rclpy raises RCLError for bad --ros-args or param files
@@ -258,6 +262,45 @@ def run_node(factory: Callable[[], Node], args: Optional[List[str]] = None) -> i
             node.destroy_node()
         rclpy.try_shutdown()
     return 0
+
+
+def check_params_files(args: Sequence[str]) -> Optional[str]:
+    """
+    Return why a ``--params-file`` of the ROS arguments cannot be used, or None.
+
+    Checked before ``rclpy.init`` so that a missing, unreadable or non-YAML file ends with
+    one line (rcl logs a line of its own and then raises a message with parser
+    internals).
+    """
+    import yaml
+
+    from .params import yaml_loader
+
+    in_ros_args = False
+    for i, arg in enumerate(args):
+        if arg == '--ros-args':
+            in_ros_args = True
+        elif arg == '--':
+            in_ros_args = False
+        elif in_ros_args and arg == '--params-file':
+            if i + 1 >= len(args):
+                return '--params-file needs a file name'
+            path = args[i + 1]
+            try:
+                with open(path, encoding='utf-8') as fh:
+                    yaml.load(fh, Loader=yaml_loader())
+            except FileNotFoundError:
+                return f'parameter file not found: {path}'
+            except IsADirectoryError:
+                return f'parameter file is a directory: {path}'
+            except OSError as exc:
+                return f'cannot read parameter file {path}: {exc.strerror}'
+            except yaml.YAMLError as exc:
+                mark = getattr(exc, 'problem_mark', None)
+                where = f' (line {mark.line + 1}, column {mark.column + 1})' if mark else ''
+                problem = getattr(exc, 'problem', None) or _one_line(exc)
+                return f'parameter file {path} is not valid YAML: {problem}{where}'
+    return None
 
 
 def spin(node: Node) -> None:
