@@ -196,7 +196,7 @@ def test_reader_reads_remus_bags_whose_joint_states_rosbags_rejects(tmp_path, ca
     assert all(len(c) == len(r) - 8 for c, r in zip(canonical[actuators.name], raw))
     assert [decode(c, actuators.msg_type).effort[2] for c in canonical[actuators.name]] == \
         [c.thrust_n for c in commands]
-    assert {n for n in canonical} == {name for name, _ in got}
+    assert set(canonical) == {name for name, _ in got}
     # the vectorized reader of auv analyze reads them too, with the same values
     result = analyze_bag(bag)
     assert result.read['decoded'] == 0
