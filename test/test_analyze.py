@@ -552,6 +552,8 @@ def test_truncated_and_damaged_bags_give_a_report_never_a_traceback(chunked_bag,
     (['analyze', 'missing_bag'], 'bag not found: missing_bag'),
     (['analyze', 'x', '--start', '3', '--end', '2'], 'the window needs 0 <= --start < --end'),
     (['analyze', 'x', '--json', '-', '--csv', '-'], 'only one of --json and --csv'),
+    (['analyze', 'x', '--band', 'depth'], '--band: expected AXIS=BAND with BAND > 0'),
+    (['analyze', 'x', '--band', 'depth=-1'], "estimate.depth=0.01), got 'depth=-1'"),
 ])
 def test_analyze_cli_errors_are_one_line(args, words, tmp_path, capsys, monkeypatch):
     monkeypatch.chdir(tmp_path)
@@ -573,6 +575,10 @@ def test_analyze_cli_window_error_is_one_line(hand_bag, capsys):
     proc = _auv(capsys, 'analyze', str(hand_bag), '--start', '9')
     assert proc.returncode == 2 and proc.stderr.count('\n') == 1
     assert 'holds no true-state sample (the run spans 0 .. 0.400 s)' in proc.stderr
+    proc = _auv(capsys, 'analyze', str(hand_bag), '--band', 'dpeth=0.1')
+    assert proc.returncode == 2 and proc.stderr.count('\n') == 1
+    assert "no axis 'dpeth' for a settling band (axes: depth, yaw, surge, estimate.depth" \
+        in proc.stderr
 
 
 @pytest.mark.parametrize('args', [['analyze'], ['bag'], ['bag', 'info'], ['bag', 'reindex']])

@@ -548,7 +548,11 @@ def analyze(data: RunData, start_s: float = 0.0, end_s: Optional[float] = None, 
     bands = dict(bands or {})
     if not (band_fraction > 0):
         raise ValueError(f'the band fraction must be > 0, got {band_fraction}')
+    known = [a[0] for a in TRACKED_AXES] + [f'estimate.{a[0]}' for a in STATE_AXES]
     for k, v in bands.items():
+        if k not in known:
+            raise ValueError(f'no axis {k!r} for a settling band (axes: '
+                             f'{", ".join(x.replace(" ", "_") for x in known)})')
         if not (v > 0):
             raise ValueError(f'the settling band of {k} must be > 0, got {v}')
     if not len(data.truth):

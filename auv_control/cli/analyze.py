@@ -38,8 +38,8 @@ def _band(text: str) -> tuple:
     except ValueError:
         band = float('nan')
     if not sep or not axis.strip() or not band > 0:
-        raise argparse.ArgumentTypeError(f'expected AXIS=BAND with BAND > 0 (e.g. depth=0.05, '
-                                         f'yaw=1, estimate.depth=0.01), got {text!r}')
+        raise CliError(f'--band: expected AXIS=BAND with BAND > 0 (e.g. depth=0.05, yaw=1, '
+                       f'estimate.depth=0.01), got {text!r}')
     return axis.strip().replace('_', ' '), band
 
 
@@ -61,7 +61,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help='window start, s from the first true-state stamp (default: 0)')
     p.add_argument('--end', type=float, default=None, metavar='S',
                    help='window end, s from the first true-state stamp (default: the end)')
-    p.add_argument('--band', type=_band, action='append', default=[], metavar='AXIS=BAND',
+    p.add_argument('--band', action='append', default=[], metavar='AXIS=BAND',
                    help='absolute settling band of an axis in its unit (depth m, yaw deg, '
                         'surge m/s; estimate.<state> for the estimation error); repeatable')
     p.add_argument('--band-fraction', type=float, default=0.02, metavar='F',
@@ -292,9 +292,9 @@ def run_analyze(args: argparse.Namespace) -> int:
         raise CliError(f'--steady-s must be >= 0, got {args.steady_s}')
     if args.json == '-' and args.csv == '-':
         raise CliError('only one of --json and --csv can write to stdout (-)')
-    options = {'bands': dict(args.band), 'band_fraction': args.band_fraction,
-               'steady_s': args.steady_s}
-    reports, failed = [], []
+    bands = dict(_band(b) for b in args.band)
+    options = {'bands': bands, 'band_fraction': args.band_fraction, 'steady_s': args.steady_s}
+    reports = []
     for bag in args.bags:
         progress = Progress(f'auv analyze {Path(bag).name}', sys.stderr.isatty())
         try:
@@ -303,7 +303,6 @@ def run_analyze(args: argparse.Namespace) -> int:
         except BagError as exc:
             if len(args.bags) == 1:
                 raise
-            failed.append(bag)
             print(f'auv: error: {exc} (left out)', file=sys.stderr)
     if not reports:
         raise CliError(f'none of the {len(args.bags)} bags could be analyzed')
