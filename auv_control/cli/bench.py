@@ -212,6 +212,7 @@ BENCHMARKS: Dict[str, Union[Callable[[bool], List[Figure]], str]] = {
     'sim': bench_closed_loop,
     'monte_carlo': 'auv_control.batch:bench_monte_carlo',
     'campaign': 'auv_control.campaign:bench_campaign',
+    'analyze': 'auv_control.analysis.bag_metrics:bench_analyze',
     'lockstep': bench_graph,
 }
 
