@@ -349,7 +349,8 @@ def run_graph(duration_s: float, lockstep: bool = False, bag: Optional[Path] = N
               period_s: float = 0.5, warmup_fraction: float = 0.2,
               env: Optional[Mapping[str, str]] = None, startup_timeout_s: float = 60.0,
               run_timeout_s: Optional[float] = None,
-              on_start: Optional[Callable[[Dict[str, int]], None]] = None) -> GraphRun:
+              on_start: Optional[Callable[[Dict[str, int]], None]] = None,
+              stop_after_on_start: bool = False) -> GraphRun:
     """
     Run ``auv launch`` and sample its node processes (see the module docstring).
 
@@ -378,6 +379,9 @@ def run_graph(duration_s: float, lockstep: bool = False, bag: Optional[Path] = N
         20 ``duration_s`` + 60 in lockstep); the launcher is then interrupted.
     on_start : callable, optional
         Called with ``{node: pid}`` once the graph runs (fault injection).
+    stop_after_on_start : bool
+        Stop the run as soon as ``on_start`` returns (SIGINT to the launcher, which stops
+        its graph in order, the recorder last), instead of at ``duration_s``.
 
     Returns
     -------
@@ -424,11 +428,14 @@ def run_graph(duration_s: float, lockstep: bool = False, bag: Optional[Path] = N
         for name in NODES:
             sampler.watch(name, pids[name])
         sampler.start()
+        end_s = float('nan')
         if on_start is not None:
             on_start(dict(pids))
+            if stop_after_on_start and proc.poll() is None:
+                proc.send_signal(signal.SIGINT)
+                end_s = time.monotonic()
         limit = run_timeout_s if run_timeout_s is not None else (
             duration_s * 20.0 + 60.0 if lockstep else duration_s + 60.0)
-        end_s = float('nan')
         deadline = start_s + limit
         plant = pids['plant']
         while proc.poll() is None and time.monotonic() < deadline:
