@@ -15,6 +15,7 @@ maps domain d to UDP ports 7400 + 250 d and up; d <= 232 keeps them below 65535.
 """
 
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -327,11 +328,15 @@ def test_controller_killed_and_restarted_in_lockstep(tmp_path):
     # the gap is visible in the diagnostics: timeouts and an old held command
     assert timeouts >= 5, timeouts
     assert max(ages) >= 5 * PERIOD_NS * 1e-9, ages
-    # one gap, from the kill, one tick per timeout; every later tick has its command
+    # one gap, from the kill; the plant ticked through each of its ticks on a timeout
+    # (it logs the stamp of the command it waited for); every later tick has its command
     assert len(gaps) == 1, gaps
     assert kill_ns - 0.5e9 <= gaps[0][0] <= kill_ns + 0.5e9, (gaps, kill_ns)
-    gap_ticks = (gaps[0][1] - gaps[0][0]) // PERIOD_NS + 1
-    assert timeouts - 2 <= gap_ticks <= timeouts + 2, (gap_ticks, timeouts)
+    gap = list(range(gaps[0][0], gaps[0][1] + 1, PERIOD_NS))
+    waited = {int(round(float(t) * 25)) * PERIOD_NS for t in re.findall(
+        r'lockstep timeout: no command for t = ([0-9.]+) s', graph.log('plant'))}
+    assert set(gap) <= waited, sorted(set(gap) - waited)[:5]
+    assert timeouts >= len(gap), (timeouts, len(gap))
     assert wrench[-1] >= truth[-2]
 
 
