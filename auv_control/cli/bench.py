@@ -214,6 +214,8 @@ BENCHMARKS: Dict[str, Union[Callable[[bool], List[Figure]], str]] = {
     'campaign': 'auv_control.campaign:bench_campaign',
     'analyze': 'auv_control.analysis.bag_metrics:bench_analyze',
     'lockstep': bench_graph,
+    'live_graph': 'auv_control.graph_probe:bench_live_graph',
+    'soak': 'auv_control.graph_probe:bench_soak',
 }
 
 
