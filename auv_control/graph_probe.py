@@ -476,10 +476,26 @@ def bench_live_graph(quick: bool) -> List['Figure']:
     """
     from .cli.bench import Figure  # noqa: F811 - at run time (bench imports this module)
 
+    from .analysis.bag_metrics import analyze_bag
+
     with tempfile.TemporaryDirectory() as tmp:
         run = run_graph(LIVE_DURATION_S[0 if quick else 1], bag=Path(tmp) / 'live')
-    rows = [Figure('live graph CPU, 6 nodes, real time 25 Hz (% of one core)',
-                   run.total_cpu_percent(), '%', 30.0, False)]
+        # loop timing of the same run, from its bag (auv analyze's timing metrics: rate
+        # and period jitter from the recorder's receive times, latency = command
+        # received by the recorder minus the stamp of the sample it answers)
+        timing = analyze_bag(Path(tmp) / 'live', start_s=2.0).metrics.flat()
+    rows = [Figure('live graph loop rate (from stamps)', timing['timing.rate_hz'], 'Hz',
+                   None, True),
+            Figure('live graph period jitter p50', timing['timing.jitter_p50_ms'], 'ms',
+                   None, False),
+            Figure('live graph period jitter p99', timing['timing.jitter_p99_ms'], 'ms',
+                   2.0, False),
+            Figure('live graph sample-to-command latency p50 (at the recorder)',
+                   timing['timing.latency_p50_ms'], 'ms', None, False),
+            Figure('live graph sample-to-command latency p99 (at the recorder)',
+                   timing['timing.latency_p99_ms'], 'ms', 5.0, False)]
+    rows += [Figure('live graph CPU, 6 nodes, real time 25 Hz (% of one core)',
+                    run.total_cpu_percent(), '%', 30.0, False)]
     rows += [Figure(f'live graph CPU, {n}', run.cpu_percent(n), '%', None, False)
              for n in run.nodes]
     rows += [Figure(f'live graph peak RSS, {n}', run.peak_rss_mb(n), 'MB', 150.0, False)
