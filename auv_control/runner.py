@@ -87,6 +87,8 @@ def resolve_graph(files: Sequence[str] = (), overrides: Sequence[str] = (),
             values['seed'] = seed
         if stage.NODE == 'controller':  # the controller drives the plant's model
             values.setdefault('vehicle', out['plant']['model'])
+        if stage.NODE in ('observer', 'controller'):  # the watchdog counts plant periods
+            values.setdefault('watchdog.period_s', 1.0 / out['plant']['rate_hz'])
         out[stage.NODE] = resolve_sources(stage.SPECS, stage.NODE, files, values)
     return {s.NODE: out[s.NODE] for s in GRAPH_STAGES}
 

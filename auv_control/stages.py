@@ -230,8 +230,12 @@ class ObserverStage(Stage):
         return self._update([])  # a held sample may have been waiting for this command
 
     def _command_ready(self) -> bool:
+        # A second held sample means the plant ticked again without the command for the
+        # previous one (a lockstep timeout: the controller is gone), so that command will
+        # not come; waiting for it would stall the loop for good and a restarted
+        # controller would never get an estimate. Runs without timeouts never hold two.
         return (not self.params['wait_for_command'] or self.last_stamp_ns < 0
-                or self.last_stamp_ns in self.commands)
+                or self.last_stamp_ns in self.commands or len(self.held) >= 2)
 
     def _held_force(self) -> float:
         """

@@ -122,8 +122,13 @@ def test_chain_is_driven_by_the_samples(launched_bag):
     for name, _, msg in read_messages(launched_bag, wanted):
         st = msg.header.stamp
         stamps.setdefault(name, set()).add(st.sec * 1_000_000_000 + st.nanosec)
-    # every command answers a sensor sample of the same stamp
-    assert stamps[topic('wrench').name] <= stamps[topic('pressure').name]
+    # every command answers a sensor sample of the same stamp, except failsafe commands
+    # after the last sample (the plant stops first; the controller's watchdog then
+    # commands the failsafe until it is stopped too)
+    last = max(stamps[topic('pressure').name])
+    answered = {s for s in stamps[topic('wrench').name] if s <= last}
+    assert answered <= stamps[topic('pressure').name]
+    assert len(answered) > 200
 
 
 def test_depth_is_held_at_the_end(launched_bag):

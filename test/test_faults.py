@@ -220,8 +220,8 @@ class Graph:
 
     def stop(self) -> None:
         from auv_control.cli.launch import stop
-        stop(self.procs, ['plant', 'sensors', 'reference', 'observer', 'controller',
-                          'recorder'])
+        stop(self.procs, [['plant'], ['sensors', 'reference', 'observer', 'controller'],
+                          ['recorder']])
 
 
 def _lockstep_overrides(bag, stop_after_s: float, timeout_s: float) -> dict:

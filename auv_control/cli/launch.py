@@ -154,21 +154,30 @@ def wait_for_graph(domain: int, timeout_s: float, procs: Dict[str, subprocess.Po
         rclpy.shutdown(context=ctx)
 
 
-def stop(procs: Dict[str, subprocess.Popen], order: Sequence[str], timeout_s: float = 10.0
-         ) -> None:
-    """Stop the processes we started, in ``order``: SIGINT, then SIGTERM, then SIGKILL."""
-    for name in order:
-        proc = procs.get(name)
-        if proc is None or proc.poll() is not None:
-            continue
+def stop(procs: Dict[str, subprocess.Popen], order: Sequence[Sequence[str]],
+         timeout_s: float = 10.0) -> None:
+    """
+    Stop the processes we started, group by group: SIGINT, then SIGTERM, then SIGKILL.
+
+    The processes of one group get each signal together, so that (after the plant) the
+    data-driven nodes stop at once: one by one, the controller would outlive its inputs
+    by its watchdog timeout and record failsafe commands at the end of every run.
+    """
+    for group in order:
+        live = [procs[n] for n in group if n in procs and procs[n].poll() is None]
         for sig, wait in ((signal.SIGINT, timeout_s), (signal.SIGTERM, 3.0),
                           (signal.SIGKILL, 3.0)):
-            proc.send_signal(sig)
-            try:
-                proc.wait(wait)
+            for proc in live:
+                proc.send_signal(sig)
+            deadline = time.monotonic() + wait
+            for proc in live:
+                try:
+                    proc.wait(max(0.0, deadline - time.monotonic()))
+                except subprocess.TimeoutExpired:
+                    pass
+            live = [p for p in live if p.poll() is None]
+            if not live:
                 break
-            except subprocess.TimeoutExpired:
-                continue
 
 
 @guarded
@@ -191,6 +200,8 @@ def run(args: argparse.Namespace) -> int:
         raise CliError(reason)
     overrides = split_overrides(args.param, GRAPH_NODES)
     overrides['controller'].setdefault('vehicle', resolved['plant']['model'])
+    for name in ('observer', 'controller'):  # the watchdog counts periods of the plant
+        overrides[name].setdefault('watchdog.period_s', resolved[name]['watchdog.period_s'])
     if args.seed is not None:
         overrides['plant']['seed'] = overrides['sensors']['seed'] = args.seed
     bag = Path(args.bag) if args.bag else default_bag_path('bags', 'launch')
@@ -245,7 +256,8 @@ def run(args: argparse.Namespace) -> int:
     except KeyboardInterrupt:
         print('auv launch: interrupted, stopping the graph', file=sys.stderr)
     finally:
-        stop(procs, ['plant', 'sensors', 'reference', 'observer', 'controller', 'recorder'])
+        stop(procs, [['plant'], ['sensors', 'reference', 'observer', 'controller'],
+                     ['recorder']])
         signal.signal(signal.SIGTERM, previous)
     bad = {n: p.returncode for n, p in procs.items() if p.returncode not in (0, -2)}
     if bad:
