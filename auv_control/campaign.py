@@ -15,8 +15,8 @@ reported; it does not stop the campaign. The metrics of a run are those of
 (:class:`~auv_control.analysis.run_data.RunCollector`), i.e. the numbers ``auv analyze``
 gives for the run's bag.
 
-This module is ROS-free except where a bag is written: then the worker imports
-``rclpy.serialization`` to serialize messages, as ``auv sim`` does.
+This module is ROS-free: where a bag is written, the message serializer comes from the
+caller (the CLI passes ``rclpy.serialization.serialize_message``), as for ``auv sim``.
 """
 
 from __future__ import annotations
@@ -330,6 +330,9 @@ class RunSpec:
     duration_s: float
     skip_s: float = 0.0
     bag_path: Optional[str] = None
+    #: message -> CDR bytes, needed with ``bag_path`` (the CLI passes rclpy's
+    #: ``serialize_message``, picklable by reference; this module imports no rclpy)
+    serialize: Optional[Callable[[Any], bytes]] = None
 
 
 @dataclass
@@ -417,14 +420,10 @@ def run_one(spec: RunSpec) -> RunRow:
         row.model = params['plant']['model']
         row.observer = params['observer']['observer']
         row.scenario = cfg.scenario.name or params['plant']['scenario']
-        serialize = None
         if spec.bag_path is not None:
-            from rclpy.serialization import serialize_message
-
             from .bag.writer import BagWriter
-            serialize = serialize_message
             bag = BagWriter(spec.bag_path, custom_data=campaign_metadata(params, spec))
-        graph = HeadlessGraph(params, serialize, bag)
+        graph = HeadlessGraph(params, spec.serialize if bag is not None else None, bag)
         collector = RunCollector()
         collector.attach(graph)
         graph.routes['truth'].insert(0, watch.on_truth)
@@ -459,7 +458,7 @@ class Plan:
 
 
 def plan(spec: CampaignSpec, bags_dir: Optional[str | os.PathLike] = None,
-         gate: bool = True) -> Plan:
+         gate: bool = True, serialize: Optional[Callable[[Any], bytes]] = None) -> Plan:
     """
     Resolve and check every configuration, and list the runs (configuration-major).
 
@@ -498,7 +497,7 @@ def plan(spec: CampaignSpec, bags_dir: Optional[str | os.PathLike] = None,
                 if os.path.exists(path):
                     raise CampaignError(f'bag directory already exists: {path}')
             runs.append(RunSpec(len(runs), label, cfg, seed, spec.duration_s, spec.skip_s,
-                                path))
+                                path, serialize))
     return Plan(spec, runs, labels)
 
 
@@ -815,11 +814,18 @@ def _json_safe(value: Any) -> Any:
 def run_campaign(spec: CampaignSpec, workers: Optional[int] = None,
                  dask_address: Optional[str] = None,
                  bags_dir: Optional[str | os.PathLike] = None,
-                 progress: Progress = None) -> CampaignResult:
-    """Plan, execute and summarize a campaign (see :func:`plan`, :func:`execute`)."""
+                 progress: Progress = None,
+                 serialize: Optional[Callable[[Any], bytes]] = None) -> CampaignResult:
+    """
+    Plan, execute and summarize a campaign (see :func:`plan`, :func:`execute`).
+
+    ``serialize`` (message -> CDR bytes) is needed when ``bags_dir`` is given.
+    """
     if dask_address:
         _dask()  # fails with one line before anything runs when Dask is not installed
-    p = plan(spec, bags_dir)
+    if bags_dir is not None and serialize is None:
+        raise CampaignError('keeping bags needs a serialize function')
+    p = plan(spec, bags_dir, serialize=serialize)
     check_metrics(p)
     if bags_dir is not None:
         Path(bags_dir).mkdir(parents=True, exist_ok=True)

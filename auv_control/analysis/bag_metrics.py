@@ -33,7 +33,8 @@ window of the run (seconds from the first true-state stamp; every sample in it c
 :meth:`RunMetrics.flat` gives the numbers as one flat mapping with unit-carrying keys
 (``depth.rmse_m``, ``yaw.rmse_deg``, ``effort.force_z.l2_n2s``, ``saturation.fraction``,
 ...): the ``metrics`` of ``auv analyze --json``/``--csv`` and the columns of ``auv
-campaign``. :func:`bench_analyze` measures the speed of :func:`analyze_bag`.
+campaign``. ``auv bench`` (:func:`auv_control.cli.bench.bench_analyze`) measures the speed of
+:func:`analyze_bag`.
 """
 
 from __future__ import annotations
@@ -42,7 +43,6 @@ from dataclasses import asdict, dataclass, field
 import math
 import os
 from pathlib import Path
-import time
 from typing import Any, Callable, Dict, List, Mapping, Optional, Sequence, Tuple
 
 from auv_msgs_py.topics import LOOP_RATE_HZ, topic
@@ -713,47 +713,3 @@ def _last_s(f: Any) -> str:
 
 
 # --- benchmark -----------------------------------------------------------------------------
-def bench_analyze(quick: bool) -> List[Any]:
-    """
-    Return the speed of :func:`analyze_bag` (``auv bench``).
-
-    A bag of the default Leonard mission is written with ``auv sim``'s machinery
-    (:class:`~auv_control.runner.HeadlessGraph` + :class:`~auv_control.bag.writer.
-    BagWriter`) into a temporary directory: 60 s of simulated time in quick mode, one
-    hour otherwise. Figures: messages per second of :func:`analyze_bag` (median of
-    repeats), and the seconds for a one-hour bag (measured on the one-hour bag; in quick
-    mode projected linearly from the messages per second: 25 Hz x 3600 s x the
-    messages per tick of the run). Target: at most 5 s.
-    """
-    import statistics
-    import tempfile
-
-    from rclpy.serialization import serialize_message
-
-    from ..bag.writer import BagWriter
-    from ..cli.bench import Figure
-    from ..runner import HeadlessGraph, resolve_graph, run_metadata
-
-    duration_s, repeats = (60.0, 3) if quick else (3600.0, 3)
-    with tempfile.TemporaryDirectory(prefix='auv_bench_analyze_') as tmp:
-        params = resolve_graph([], [], seed=0)
-        bag = BagWriter(Path(tmp) / 'bag', custom_data=run_metadata(params, 'sim'))
-        graph = HeadlessGraph(params, serialize_message, bag)
-        result = graph.run(duration_s)
-        bag.close()
-        messages = sum(bag.counts.values())
-        analyze_bag(bag.path)  # warm-up: imports, typestore
-        times = []
-        for _ in range(repeats):
-            t = time.perf_counter()
-            analyze_bag(bag.path)
-            times.append(time.perf_counter() - t)
-    rates = [messages / t for t in times]
-    rate = statistics.median(rates)
-    per_hour = messages / result.sim_time_s * 3600.0
-    hour = [per_hour / r for r in rates]
-    how = 'projected from 60 s' if quick else 'measured'
-    return [Figure('analyze_bag messages/s', rate, 'msg/s', None, True,
-                   (max(rates) - min(rates)) / 2.0),
-            Figure(f'analyze_bag 1 h bag ({how}, {per_hour:.0f} messages)',
-                   statistics.median(hour), 's', 5.0, False, (max(hour) - min(hour)) / 2.0)]

@@ -204,6 +204,51 @@ def bench_graph(quick: bool) -> List[Figure]:
     return rows
 
 
+def bench_analyze(quick: bool) -> List[Figure]:
+    """
+    Return the speed of :func:`analyze_bag` (``auv bench``).
+
+    A bag of the default Leonard mission is written with ``auv sim``'s machinery
+    (:class:`~auv_control.runner.HeadlessGraph` + :class:`~auv_control.bag.writer.
+    BagWriter`) into a temporary directory: 60 s of simulated time in quick mode, one
+    hour otherwise. Figures: messages per second of :func:`analyze_bag` (median of
+    repeats), and the seconds for a one-hour bag (measured on the one-hour bag; in quick
+    mode projected linearly from the messages per second: 25 Hz x 3600 s x the
+    messages per tick of the run). Target: at most 5 s.
+    """
+    from pathlib import Path
+
+    from rclpy.serialization import serialize_message
+
+    from ..analysis.bag_metrics import analyze_bag
+    from ..bag.writer import BagWriter
+    from ..runner import HeadlessGraph, resolve_graph, run_metadata
+
+    duration_s, repeats = (60.0, 3) if quick else (3600.0, 3)
+    with tempfile.TemporaryDirectory(prefix='auv_bench_analyze_') as tmp:
+        params = resolve_graph([], [], seed=0)
+        bag = BagWriter(Path(tmp) / 'bag', custom_data=run_metadata(params, 'sim'))
+        graph = HeadlessGraph(params, serialize_message, bag)
+        result = graph.run(duration_s)
+        bag.close()
+        messages = sum(bag.counts.values())
+        analyze_bag(bag.path)  # warm-up: imports, typestore
+        times = []
+        for _ in range(repeats):
+            t = time.perf_counter()
+            analyze_bag(bag.path)
+            times.append(time.perf_counter() - t)
+    rates = [messages / t for t in times]
+    rate = statistics.median(rates)
+    per_hour = messages / result.sim_time_s * 3600.0
+    hour = [per_hour / r for r in rates]
+    how = 'projected from 60 s' if quick else 'measured'
+    return [Figure('analyze_bag messages/s', rate, 'msg/s', None, True,
+                   (max(rates) - min(rates)) / 2.0),
+            Figure(f'analyze_bag 1 h bag ({how}, {per_hour:.0f} messages)',
+                   statistics.median(hour), 's', 5.0, False, (max(hour) - min(hour)) / 2.0)]
+
+
 #: Every benchmark group, in the order of the table: a function or ``'module:function'``
 #: (imported when the group runs).
 BENCHMARKS: Dict[str, Union[Callable[[bool], List[Figure]], str]] = {
@@ -212,7 +257,7 @@ BENCHMARKS: Dict[str, Union[Callable[[bool], List[Figure]], str]] = {
     'sim': bench_closed_loop,
     'monte_carlo': 'auv_control.batch:bench_monte_carlo',
     'campaign': 'auv_control.campaign:bench_campaign',
-    'analyze': 'auv_control.analysis.bag_metrics:bench_analyze',
+    'analyze': bench_analyze,
     'lockstep': bench_graph,
     'live_graph': 'auv_control.graph_probe:bench_live_graph',
     'soak': 'auv_control.graph_probe:bench_soak',

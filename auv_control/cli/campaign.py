@@ -158,9 +158,11 @@ def run_campaign_cmd(args: argparse.Namespace) -> int:
                        'own workers)')
     if args.json == '-' and args.csv == '-':
         raise CliError('--json - and --csv - cannot both write to stdout')
+    from rclpy.serialization import serialize_message
+
     spec = _spec(args)
     res = run_campaign(spec, args.workers, args.dask, args.bags,
-                       Progress('auv campaign', not args.quiet))
+                       Progress('auv campaign', not args.quiet), serialize_message)
     n_cfg = len(res.plan.labels)
     diverged = sum(r.diverged for r in res.rows)
     where = f'Dask {args.dask}' if args.dask else _n(res.workers, 'local worker')
